@@ -1,0 +1,1 @@
+"""Environments for stt-rl: turtlebot, cartpole and spacecraft, as analytic JAX and as MJX."""
