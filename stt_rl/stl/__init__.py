@@ -1,6 +1,8 @@
 """stt_rl.stl: STL formulas, the spec language, spec files and robustness in JAX."""
+from .errors import SpecError
 from .formula import *  # noqa: F401,F403
 from .formula import __all__ as _formula_all
+from .parser import RESERVED, parse
 from .printer import to_text
 
-__all__ = list(_formula_all) + ["to_text"]
+__all__ = list(_formula_all) + ["SpecError", "parse", "RESERVED", "to_text"]
