@@ -4,5 +4,11 @@ from .formula import *  # noqa: F401,F403
 from .formula import __all__ as _formula_all
 from .parser import RESERVED, parse
 from .printer import to_text
+from .robustness import (UNTIL_CONVENTIONS, interval_samples, robustness, robustness_trace,
+                         samples_needed, satisfied)
 
-__all__ = list(_formula_all) + ["SpecError", "parse", "RESERVED", "to_text"]
+__all__ = list(_formula_all) + [
+    "SpecError", "parse", "RESERVED", "to_text",
+    "robustness", "robustness_trace", "satisfied", "samples_needed", "interval_samples",
+    "UNTIL_CONVENTIONS",
+]

@@ -1,0 +1,261 @@
+"""Quantitative STL semantics (the seed paper's eq. 3) in JAX, on sampled signals.
+
+Sampling: sample ``k`` of a signal is at time ``k*dt``. An interval ``[a, b]`` covers the
+samples with ``a <= k*dt <= b`` up to a tolerance of ``1e-9*dt``, i.e. the offsets
+``ceil(a/dt - 1e-9) .. floor(b/dt + 1e-9)``; an interval that covers no sample makes F (and U)
+``-inf`` and G (and R) ``+inf``.
+
+Robustness (classic max/min semantics):
+
+- ``x >= b``: ``x - b``; ``x <= b``: ``b - x`` (strict and non-strict score the same);
+  ``abs(e) <= b``: ``b - |e|``; a box: the signed inside-distance, min over faces; a ball
+  ``r - ||x - c||``; true/false: +inf/-inf.
+- ``!``: negation; ``&``/``|``: min/max; ``a -> b``: ``max(-rho_a, rho_b)``.
+- ``F[a,b]``/``G[a,b]``: max/min of the operand over ``[t+a, t+b]``.
+- ``phi1 U[a,b] phi2``, ``until="paper"`` (the seed paper's Boolean definition; eq. 3f there
+  swaps phi1 and phi2, a typo):
+  ``max_{t1 in [t+a,t+b]} min(rho2(t1), min_{t2 in [t+a, t1]} rho1(t2))``.
+  ``until="standard"`` (Maler-Nickovic / Donze, as in rtamt):
+  ``max_{t1 in [t+a,t+b]} min(rho2(t1), min_{t2 in [t, t1)} rho1(t2))``.
+- ``phi1 R[a,b] phi2`` is the dual: ``-rho(!phi1 U[a,b] !phi2)``, in either convention.
+
+``robustness`` needs the whole horizon: a signal shorter than the formula needs is an error.
+``robustness_trace`` gives the robustness at every sample; near the end its windows are
+clipped to the signal (min/max over the samples that exist), so only the values whose windows
+fit inside the signal are the true robustness.
+"""
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Sequence, Union
+
+import jax
+import jax.numpy as jnp
+
+from .formula import (
+    Abs, Always, And, Ball, Box, Eventually, FalseF, Formula, Implies, InRegion, Linear, Not, Or,
+    Release, TrueF, Until,
+)
+from .windows import window_max, window_min, window_until
+
+__all__ = ["robustness", "robustness_trace", "satisfied", "samples_needed", "interval_samples",
+           "UNTIL_CONVENTIONS"]
+
+UNTIL_CONVENTIONS = ("paper", "standard")
+_TOL = 1e-9
+
+
+def interval_samples(a: float, b: float, dt: float) -> tuple[int, int]:
+    """Sample offsets ``(ka, kb)`` that ``[a, b]`` covers at step ``dt`` (empty if ka > kb)."""
+    return math.ceil(a / dt - _TOL), math.floor(b / dt + _TOL)
+
+
+def _last_index(f: Formula, dt: float) -> int:
+    if isinstance(f, (Always, Eventually, Until, Release)):
+        return interval_samples(f.a, f.b, dt)[1] + max(_last_index(c, dt) for c in f.children)
+    return max((_last_index(c, dt) for c in f.children), default=0)
+
+
+def samples_needed(formula: Formula, dt: float) -> int:
+    """Samples the robustness at t = 0 reads: ``floor(horizon/dt + 1e-9) + 1``, interval by
+    interval."""
+    return _last_index(formula, float(dt)) + 1
+
+
+def _names(formula, variables) -> tuple[str, ...]:
+    if variables is None and hasattr(formula, "formula") and hasattr(formula, "variables"):
+        variables = formula.variables
+    if variables is None:
+        raise TypeError("robustness needs variables=: the names of the signal's components, "
+                        "in order (a sequence of str or a Spec)")
+    spec_vars = getattr(variables, "variables", None)
+    if spec_vars is not None and not isinstance(variables, (str, Formula)):
+        variables = spec_vars
+    if isinstance(variables, str):
+        variables = (variables,)
+    names = tuple(str(v) for v in variables)
+    if len(set(names)) != len(names):
+        raise ValueError(f"variables lists a name twice: {names}")
+    return names
+
+
+def _formula_of(formula) -> Formula:
+    if isinstance(formula, Formula):
+        return formula
+    inner = getattr(formula, "formula", None)
+    if isinstance(inner, Formula):
+        return inner
+    raise TypeError(f"expected a Formula or a Spec, got {type(formula).__name__}")
+
+
+def _check(formula: Formula, T: int, n: int, dt: float, names: tuple[str, ...], until: str):
+    if until not in UNTIL_CONVENTIONS:
+        raise ValueError(f"until must be one of {UNTIL_CONVENTIONS}, got {until!r}")
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    if n != len(names):
+        raise ValueError(f"signal has {n} components (last axis) but variables names "
+                         f"{len(names)}: {names}")
+    missing = sorted(formula.variables - set(names))
+    if missing:
+        raise ValueError(f"formula reads variable(s) {', '.join(missing)}, which the signal does "
+                         f"not have (variables: {', '.join(names)})")
+
+
+class _Eval:
+    """One evaluation: node traces on the first ``L`` samples, shared subformulas computed once."""
+
+    def __init__(self, x: jnp.ndarray, dt: float, names: tuple[str, ...], until: str):
+        self.x = x  # [..., T, n]
+        self.T = x.shape[-2]
+        self.dt = dt
+        self.index = {n: i for i, n in enumerate(names)}
+        self.until = until
+        self.memo: dict = {}
+
+    def comp(self, name: str, L: int) -> jnp.ndarray:
+        return self.x[..., :L, self.index[name]]
+
+    def lin(self, terms, L: int) -> jnp.ndarray:
+        out = jnp.zeros(self.x.shape[:-2] + (L,), self.x.dtype)
+        for name, c in terms:
+            out = out + c * self.comp(name, L)
+        return out
+
+    def const(self, v: float, L: int) -> jnp.ndarray:
+        return jnp.full(self.x.shape[:-2] + (L,), v, self.x.dtype)
+
+    def __call__(self, f: Formula, L: int) -> jnp.ndarray:
+        key = (f, L)
+        if key not in self.memo:
+            self.memo[key] = self._eval(f, L)
+        return self.memo[key]
+
+    def _child_len(self, f, L: int) -> tuple[int, int, int]:
+        ka, kb = interval_samples(f.a, f.b, self.dt)
+        return ka, kb, min(self.T, L + max(kb, 0))
+
+    def _eval(self, f: Formula, L: int) -> jnp.ndarray:
+        if isinstance(f, TrueF):
+            return self.const(jnp.inf, L)
+        if isinstance(f, FalseF):
+            return self.const(-jnp.inf, L)
+        if isinstance(f, Linear):
+            lhs = self.lin(f.terms, L)
+            return lhs - f.bound if f.op in (">=", ">") else f.bound - lhs
+        if isinstance(f, Abs):
+            mag = jnp.abs(self.lin(f.terms, L) + f.offset)
+            return mag - f.bound if f.op in (">=", ">") else f.bound - mag
+        if isinstance(f, InRegion):
+            return self.region(f.region, L)
+        if isinstance(f, Not):
+            return -self(f.arg, L)
+        if isinstance(f, And):
+            return _fold(jnp.minimum, [self(a, L) for a in f.args])
+        if isinstance(f, Or):
+            return _fold(jnp.maximum, [self(a, L) for a in f.args])
+        if isinstance(f, Implies):
+            return jnp.maximum(-self(f.lhs, L), self(f.rhs, L))
+        if isinstance(f, (Always, Eventually)):
+            ka, kb, Lc = self._child_len(f, L)
+            r = self(f.arg, Lc)
+            return (window_min if isinstance(f, Always) else window_max)(r, ka, kb, L)
+        if isinstance(f, (Until, Release)):
+            ka, kb, Lc = self._child_len(f, L)
+            r1, r2 = self(f.lhs, Lc), self(f.rhs, Lc)
+            if isinstance(f, Release):  # phi1 R phi2 = !(!phi1 U !phi2)
+                return -self.until_op(-r1, -r2, ka, kb, L)
+            return self.until_op(r1, r2, ka, kb, L)
+        raise TypeError(f"not a formula: {f!r}")
+
+    def until_op(self, r1, r2, ka: int, kb: int, L: int) -> jnp.ndarray:
+        if self.until == "paper":
+            # phi1 on [t+a, t1] closed: fold rho1(t1) into rho2(t1), then phi1 on [t+a, t1).
+            return window_until(r1, jnp.minimum(r1, r2), ka, kb, L)
+        # standard: phi1 on [t, t1) = [t, t+a) and [t+a, t1); min distributes over the max.
+        w = window_until(r1, r2, ka, kb, L)
+        if ka <= 0:
+            return w
+        return jnp.minimum(window_min(r1, 0, ka - 1, L), w)
+
+    def region(self, region, L: int) -> jnp.ndarray:
+        if isinstance(region, Box):
+            faces = []
+            for name, lo, hi in region.bounds:
+                v = self.comp(name, L)
+                faces.append(jnp.minimum(v - lo, hi - v))
+            return _fold(jnp.minimum, faces)
+        if isinstance(region, Ball):
+            sq = sum((self.comp(n, L) - c) ** 2 for n, c in region.center)
+            # sqrt has an infinite slope at 0: keep the gradient finite at the centre.
+            pos = sq > 0
+            dist = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+            return region.radius - dist
+        raise TypeError(f"not a region: {region!r}")
+
+
+def _fold(op, xs):
+    out = xs[0]
+    for x in xs[1:]:
+        out = op(out, x)
+    return out
+
+
+def _impl(signal, formula: Formula, dt: float, names: tuple[str, ...], until: str, trace: bool):
+    x = jnp.asarray(signal)
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.float32)
+    if x.ndim < 2:
+        raise ValueError(f"signal must be [..., T, n], got shape {x.shape}")
+    T, n = x.shape[-2], x.shape[-1]
+    _check(formula, T, n, dt, names, until)
+    need = samples_needed(formula, dt)
+    if T < need:
+        raise ValueError(
+            f"signal has {T} samples but the formula (horizon {formula.horizon:g} s at dt = "
+            f"{dt:g} s) needs {need}: {need - T} sample(s) missing")
+    ev = _Eval(x, dt, names, until)
+    if trace:
+        return ev(formula, T)
+    return ev(formula, 1)[..., 0]
+
+
+_jitted = jax.jit(_impl, static_argnames=("formula", "dt", "names", "until", "trace"))
+
+
+def _run(formula, signal, dt, variables, until, trace, jit):
+    f = _formula_of(formula)
+    names = _names(formula, variables)
+    try:
+        dt = float(dt)
+    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+        raise TypeError("dt must be a Python number (it fixes the sampling, so it is static)") from e
+    fn = _jitted if jit else _impl
+    return fn(signal, formula=f, dt=dt, names=names, until=until, trace=trace)
+
+
+def robustness(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
+               variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
+               jit: bool = True) -> jax.Array:
+    """Robustness at t = 0 of ``formula`` on ``signal [..., T, n]`` sampled every ``dt`` s.
+
+    ``variables`` names the last axis of the signal (a sequence of names or a Spec; with a Spec
+    as ``formula`` it may be left out). Returns ``[...]``. Jit-compiled once per (formula, dt,
+    variables, until, shape); also works inside ``jax.jit`` and ``jax.vmap``.
+    """
+    return _run(formula, signal, dt, variables, until, False, jit)
+
+
+def robustness_trace(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
+                     variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
+                     jit: bool = True) -> jax.Array:
+    """Robustness at every sample, ``[..., T]``; windows past the end are clipped to the signal."""
+    return _run(formula, signal, dt, variables, until, True, jit)
+
+
+def satisfied(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
+              variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
+              jit: bool = True) -> jax.Array:
+    """``robustness(...) > 0``."""
+    return robustness(formula, signal, dt, variables=variables, until=until, jit=jit) > 0
