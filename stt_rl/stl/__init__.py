@@ -6,9 +6,10 @@ from .parser import RESERVED, parse
 from .printer import to_text
 from .robustness import (UNTIL_CONVENTIONS, interval_samples, robustness, robustness_trace,
                          samples_needed, satisfied)
+from .spec import Spec, load_spec, spec_from_dict, spec_from_toml
 
 __all__ = list(_formula_all) + [
     "SpecError", "parse", "RESERVED", "to_text",
     "robustness", "robustness_trace", "satisfied", "samples_needed", "interval_samples",
-    "UNTIL_CONVENTIONS",
+    "UNTIL_CONVENTIONS", "Spec", "load_spec", "spec_from_dict", "spec_from_toml",
 ]

@@ -68,6 +68,7 @@ class _Tok:
     kind: str   # num, id, op, eof
     text: str
     pos: int    # offset into the text
+    raw: str = ""  # the source spelling (word operators become their symbol in .text)
 
     def describe(self) -> str:
         if self.kind == "eof":
@@ -91,7 +92,7 @@ def _tokenize(text: str) -> list[_Tok]:
                 kind, t = "op", _WORD_OPS[t]
             elif kind == "id" and t in ("G", "F", "U", "R"):
                 kind = "op"
-            toks.append(_Tok(kind, t, i))
+            toks.append(_Tok(kind, t, i, m.group()))
         i = m.end()
     toks.append(_Tok("eof", "", len(text)))
     return toks
@@ -304,14 +305,16 @@ class _Parser:
         self.i += 1
         self.expect("(", "'(' after 'in'")
         tok = self.tok
-        if tok.kind != "id" or tok.text in RESERVED:
+        # Any identifier names a region here, keywords included (CASES.md has a region G).
+        name = tok.raw
+        if tok.kind == "eof" or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
             raise self.fail("a region name")
-        if tok.text not in self.regions:
+        if name not in self.regions:
             known = ", ".join(sorted(self.regions)) or "none are defined"
-            raise _error(self.text, tok.pos, f"unknown region '{tok.text}' (regions: {known})")
+            raise _error(self.text, tok.pos, f"unknown region '{name}' (regions: {known})")
         self.i += 1
         self.expect(")", "')' to close 'in('")
-        return InRegion(tok.text, self.regions[tok.text])
+        return InRegion(name, self.regions[name])
 
     def comparison(self) -> Formula:
         first = self.tok

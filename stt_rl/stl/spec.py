@@ -1,0 +1,247 @@
+"""Spec files: the TOML format of shared/DESIGN.md -> ``Spec``.
+
+```toml
+[spec]
+variables = ["x", "y", "theta"]          # the state components, in order
+horizon = 35.0                           # seconds, >= the formula's horizon
+formula = "G[0,35] in(S) & F[33,35] in(G2)"
+[spec.regions]                           # box: one [lo, hi] per variable; ball: center + radius
+S  = { x = [0, 30], y = [0, 20] }
+B  = { center = { x = 5, y = 5 }, radius = 1.0 }
+[spec.initial]                           # the initial set: a box; unlisted variables are free
+x = [1, 3]
+```
+
+``initial`` may also name a box region (``initial = "S"``). Every error is a ``SpecError``
+naming the file and the key; formula errors point at the line and column in the file.
+"""
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import SpecError
+from .formula import Ball, Box, Formula, Region, _num
+from .parser import RESERVED, parse
+
+__all__ = ["Spec", "load_spec", "spec_from_dict", "spec_from_toml"]
+
+_SPEC_KEYS = ("variables", "horizon", "formula", "regions", "initial")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Spec:
+    """An STL task: the formula, the names of the signal's components, the horizon, the named
+    regions and the initial set (a box, variable -> (lo, hi))."""
+
+    variables: tuple[str, ...]
+    horizon: float
+    formula: Formula
+    regions: dict[str, Region] = field(default_factory=dict)
+    initial: dict[str, tuple[float, float]] = field(default_factory=dict)
+    text: str = ""
+    source: str | None = None
+
+    def __hash__(self) -> int:
+        return hash((self.variables, self.horizon, self.formula))
+
+    def initial_box(self) -> tuple[tuple[float, float], ...]:
+        """(lo, hi) per variable in order; unlisted variables are unbounded."""
+        return tuple(self.initial.get(v, (-math.inf, math.inf)) for v in self.variables)
+
+
+def _err(msg: str, key: str, path) -> SpecError:
+    return SpecError(msg, key=key, path=None if path is None else str(path))
+
+
+def _number(v: Any, key: str, path) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _err(f"expected a number, got {type(v).__name__} {v!r}", key, path)
+    v = float(v)
+    if math.isnan(v):
+        raise _err("expected a number, got nan", key, path)
+    return v
+
+
+def _interval(v: Any, key: str, path, *, what: str) -> tuple[float, float]:
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise _err(f"expected [lo, hi] for {what}, got {v!r}", key, path)
+    lo, hi = _number(v[0], key, path), _number(v[1], key, path)
+    if lo > hi:
+        raise _err(f"empty interval [{_num(lo)}, {_num(hi)}] for {what}: lo > hi", key, path)
+    return lo, hi
+
+
+def _region(name: str, v: Any, variables: tuple[str, ...], path) -> Region:
+    key = f"spec.regions.{name}"
+    if not _IDENT.match(name):
+        raise _err(f"region name {name!r} is not an identifier", key, path)
+    if not isinstance(v, Mapping) or not v:
+        raise _err("a region is a table: { x = [lo, hi], ... } for a box or "
+                   "{ center = { x = .., ... }, radius = r } for a ball", key, path)
+    if "center" in v or "radius" in v:
+        extra = sorted(set(v) - {"center", "radius"})
+        if extra:
+            raise _err(f"a ball has only 'center' and 'radius', found {extra}", key, path)
+        if "center" not in v or "radius" not in v:
+            raise _err("a ball needs both 'center' and 'radius'", key, path)
+        c = v["center"]
+        if not isinstance(c, Mapping) or not c:
+            raise _err("ball center must be a table { x = .., y = .. }", key + ".center", path)
+        for n in c:
+            if n not in variables:
+                raise _err(f"unknown variable '{n}' (variables: {', '.join(variables)})",
+                           f"{key}.center.{n}", path)
+        r = _number(v["radius"], key + ".radius", path)
+        if not (r > 0 and math.isfinite(r)):
+            raise _err(f"ball radius must be > 0 and finite, got {_num(r)} (the ball is empty)",
+                       key + ".radius", path)
+        center = tuple((n, _number(c[n], f"{key}.center.{n}", path))
+                       for n in variables if n in c)
+        return Ball(center, r)
+    for n in v:
+        if n not in variables:
+            raise _err(f"unknown variable '{n}' (variables: {', '.join(variables)})",
+                       f"{key}.{n}", path)
+    bounds = tuple((n,) + _interval(v[n], f"{key}.{n}", path, what=f"{n} in region {name}")
+                   for n in variables if n in v)
+    return Box(bounds)
+
+
+def _formula_location(toml_text: str) -> tuple[int, int, str, dict[int, int]] | None:
+    """Where the formula string sits in the file, if it is a one-line string under [spec]:
+    (line, column of its first character, the line, decoded index -> column offset)."""
+    lines = toml_text.splitlines()
+    table = None
+    for ln, line in enumerate(lines, start=1):
+        s = line.strip()
+        if s.startswith("["):
+            table = s.strip("[] \t").split("#")[0].strip()
+            continue
+        m = re.match(r'\s*(spec\.)?formula\s*=\s*("|\')', line)
+        if not m or (table != "spec" and not (table is None and m.group(1))):
+            continue
+        q = m.group(2)
+        start = m.end()
+        if line[start - 1: start + 2] in ('"""', "'''"):
+            return None  # multi-line: positions stay relative to the formula
+        cols: dict[int, int] = {}
+        i, k = start, 0
+        while i < len(line) and line[i] != q:
+            cols[k] = i - start
+            if q == '"' and line[i] == "\\":
+                nxt = line[i + 1: i + 2]
+                i += {"u": 6, "U": 10}.get(nxt, 2)
+            else:
+                i += 1
+            k += 1
+        cols[k] = i - start  # the end of the formula (a parse error at end of input)
+        return ln, start + 1, line, cols
+    return None
+
+
+def spec_from_dict(data: Mapping[str, Any], *, text: str = "", source: str | None = None,
+                   toml_text: str | None = None) -> Spec:
+    """Build a ``Spec`` from the ``[spec]`` table (already parsed from TOML)."""
+    path = source
+    if not isinstance(data, Mapping):
+        raise _err("expected a table", "spec", path)
+    unknown = sorted(set(data) - set(_SPEC_KEYS))
+    if unknown:
+        raise _err(f"unknown key(s) {unknown}; valid keys are {list(_SPEC_KEYS)}",
+                   f"spec.{unknown[0]}", path)
+    for k in ("variables", "horizon", "formula"):
+        if k not in data:
+            raise _err(f"missing key '{k}'", f"spec.{k}", path)
+
+    vs = data["variables"]
+    if not isinstance(vs, list) or not vs or not all(isinstance(v, str) for v in vs):
+        raise _err("expected a non-empty list of variable names", "spec.variables", path)
+    for v in vs:
+        if not _IDENT.match(v):
+            raise _err(f"variable name {v!r} is not an identifier", "spec.variables", path)
+        if v in RESERVED:
+            raise _err(f"variable name {v!r} is a reserved word of the spec language",
+                       "spec.variables", path)
+    if len(set(vs)) != len(vs):
+        dup = sorted({v for v in vs if vs.count(v) > 1})
+        raise _err(f"variable(s) listed twice: {dup}", "spec.variables", path)
+    variables = tuple(vs)
+
+    horizon = _number(data["horizon"], "spec.horizon", path)
+    if not (horizon > 0 and math.isfinite(horizon)):
+        raise _err(f"horizon must be > 0 seconds, got {_num(horizon)}", "spec.horizon", path)
+
+    raw_regions = data.get("regions", {})
+    if not isinstance(raw_regions, Mapping):
+        raise _err("expected a table of regions", "spec.regions", path)
+    regions = {name: _region(name, v, variables, path) for name, v in raw_regions.items()}
+
+    raw_init = data.get("initial", {})
+    initial: dict[str, tuple[float, float]] = {}
+    if isinstance(raw_init, str):
+        r = regions.get(raw_init)
+        if not isinstance(r, Box):
+            raise _err(f"initial = {raw_init!r} must name a box region "
+                       f"(regions: {', '.join(regions) or 'none'})", "spec.initial", path)
+        initial = {n: (lo, hi) for n, lo, hi in r.bounds}
+    elif isinstance(raw_init, Mapping):
+        for n, v in raw_init.items():
+            if n not in variables:
+                raise _err(f"unknown variable '{n}' in the initial set (variables: "
+                           f"{', '.join(variables)})", f"spec.initial.{n}", path)
+            initial[n] = _interval(v, f"spec.initial.{n}", path, what=f"initial {n}")
+        initial = {n: initial[n] for n in variables if n in initial}
+    else:
+        raise _err("expected a table { x = [lo, hi], ... } or the name of a box region",
+                   "spec.initial", path)
+
+    ftext = data["formula"]
+    if not isinstance(ftext, str):
+        raise _err(f"expected a string, got {type(ftext).__name__}", "spec.formula", path)
+    try:
+        formula = parse(ftext, variables=variables, regions=regions)
+    except SpecError as e:
+        loc = _formula_location(toml_text) if toml_text is not None else None
+        pos = getattr(e, "pos", None)
+        if loc is not None and pos is not None and pos in loc[3] and "\n" not in ftext:
+            ln, col0, line, cols = loc
+            raise e.relocated(line=ln, col=col0 + cols[pos], path=path, key="spec.formula",
+                              snippet=line) from None
+        raise e.relocated(line=e.line, col=e.col, path=path, key="spec.formula",
+                          snippet=e.snippet) from None
+
+    if formula.horizon > horizon * (1 + _TOL) + _TOL:
+        raise _err(f"horizon {_num(horizon)} s is shorter than the formula's horizon "
+                   f"{_num(formula.horizon)} s", "spec.horizon", path)
+    return Spec(variables, horizon, formula, regions, initial, text=ftext, source=source)
+
+
+def spec_from_toml(toml_text: str, source: str | None = None) -> Spec:
+    """Parse the text of a spec file."""
+    try:
+        doc = tomllib.loads(toml_text)
+    except tomllib.TOMLDecodeError as e:
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
+        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
+        raise SpecError(f"invalid TOML: {msg}", line=int(m.group(1)) if m else None,
+                        col=int(m.group(2)) if m else None, path=source) from None
+    if "spec" not in doc:
+        raise _err(f"missing table [spec] (found: {', '.join(doc) or 'nothing'})", "spec", source)
+    return spec_from_dict(doc["spec"], text=toml_text, source=source, toml_text=toml_text)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read a spec file (TOML, see the module docstring)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise SpecError(f"cannot read spec file: {e.strerror}", path=str(p)) from None
+    return spec_from_toml(text, source=str(p))
