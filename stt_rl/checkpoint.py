@@ -1,0 +1,97 @@
+"""Checkpoints of the whole TrainState (params, optimizer states, buffer, env states, rng keys,
+counters) with orbax: every save is atomic (a temporary directory renamed into place), the last k
+are kept plus the best by evaluation satisfaction, then robustness.
+
+    mgr = Checkpointer(run_dir / "checkpoints", keep=3)
+    mgr.save(step, state, meta={"eval_satisfaction": 1.0, ...})
+    state, step = mgr.restore(trainer, which="last")   # or "best", or a step number
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+from orbax.checkpoint import checkpoint_managers as cm
+
+__all__ = ["Checkpointer", "score"]
+
+
+def score(meta: dict) -> float:
+    """Order of "best": satisfaction first, robustness (squashed below one rollout's worth) second."""
+    sat = meta.get("eval_satisfaction")
+    if sat is None or (isinstance(sat, float) and math.isnan(sat)):
+        return -math.inf
+    n = max(int(meta.get("eval_episodes", 1000)), 1)
+    rob = float(meta.get("eval_robustness_mean", 0.0))
+    rob = 0.0 if math.isnan(rob) else rob
+    return float(sat) + (0.49 / n) * math.tanh(rob)
+
+
+class Checkpointer:
+    def __init__(self, directory, keep: int = 3):
+        self.directory = os.path.abspath(os.fspath(directory))
+        policy = cm.AnyPreservationPolicy([
+            cm.LatestN(n=max(int(keep), 1)),
+            cm.BestN(get_metric_fn=lambda m: m["score"], n=1, keep_checkpoints_without_metrics=False),
+        ])
+        options = ocp.CheckpointManagerOptions(
+            preservation_policy=policy,
+            enable_async_checkpointing=False,  # a save is on disk when save() returns
+            create=True,
+            cleanup_tmp_directories=True,  # a run killed mid-save leaves a tmp dir: drop it
+        )
+        self.manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def save(self, step: int, state, meta: dict | None = None) -> None:
+        meta = dict(meta or {})
+        meta["score"] = score(meta)
+        meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
+        self.manager.save(
+            int(step),
+            args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+            metrics={"score": meta["score"]},
+            force=True,
+        )
+        self.manager.wait_until_finished()
+
+    def steps(self):
+        return list(self.manager.all_steps())
+
+    def latest_step(self):
+        return self.manager.latest_step()
+
+    def best_step(self):
+        s = self.manager.best_step()
+        return s if s is not None else self.manager.latest_step()
+
+    def meta(self, step: int) -> dict:
+        r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+        return dict(r["meta"])
+
+    def restore(self, trainer, which: Any = "last", key=None):
+        """(TrainState on the trainer's shardings, step) from "last", "best" or a step number."""
+        if which in ("last", "latest"):
+            step = self.latest_step()
+        elif which == "best":
+            step = self.best_step()
+        else:
+            step = int(which)
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(0) if key is None else key)
+        target = jax.tree.map(
+            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s),
+            abstract, trainer.state_shardings,
+        )
+        r = self.manager.restore(
+            int(step),
+            args=ocp.args.Composite(state=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()),
+        )
+        return r["state"], int(step)
+
+    def close(self):
+        self.manager.close()
