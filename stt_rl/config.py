@@ -51,7 +51,17 @@ class SpecConfig:
     """[spec]: the STL specification the run must satisfy."""
 
     path: str = ""
-    """Spec TOML (see DESIGN.md); relative to the config file."""
+    """Spec TOML (see DESIGN.md); relative to the config file. Or give the spec inline below."""
+    variables: tuple[str, ...] = ()
+    """Inline spec: the state variables, in order (used when ``formula`` is set)."""
+    horizon: Optional[float] = None
+    """Inline spec: t_f in seconds."""
+    formula: str = ""
+    """Inline spec: the STL formula text (spec language of DESIGN.md)."""
+    regions: dict = field(default_factory=dict)
+    """Inline spec: named regions, as in a spec file's [spec.regions]."""
+    initial: dict = field(default_factory=dict)
+    """Inline spec: the initial box, as in a spec file's [spec.initial]."""
     until: str = "paper"
     """Until semantics for the monitor: "paper" or "standard"."""
 

@@ -75,6 +75,21 @@ def load_spec(path: str):
                                  text=d["formula"], source=str(path))
 
 
+def spec_of(cfg):
+    """The run's Spec: inline ([spec] formula, variables, ...) or from spec.path."""
+    from stt_rl import stl
+
+    if cfg.spec.formula:
+        if cfg.spec.path:
+            raise config_mod.ConfigError("give either spec.path or an inline spec.formula, not both")
+        d = {"variables": list(cfg.spec.variables), "horizon": cfg.spec.horizon,
+             "formula": cfg.spec.formula, "regions": cfg.spec.regions, "initial": cfg.spec.initial}
+        return stl.spec_from_dict({k: v for k, v in d.items() if v is not None}, text=cfg.spec.formula)
+    if not cfg.spec.path:
+        raise config_mod.ConfigError("the config needs a spec: spec.path (a spec TOML) or spec.formula")
+    return load_spec(cfg.spec.path)
+
+
 def _tube(cfg, spec, run_dir):
     from stt_rl import tubes
 
@@ -84,7 +99,12 @@ def _tube(cfg, spec, run_dir):
     if cfg.tube.path:
         tube = tubes.load(cfg.tube.path)
     else:
+        import envs
+
         kw = dict(cfg.tube.options)
+        if "dt" not in kw:  # the tube's guarantee holds at the env's sampling period
+            env_kw = {k: v for k, v in cfg.env.overrides.items() if k in ("dt",)}
+            kw["dt"] = float(cfg.env.dt if cfg.env.dt is not None else envs.config(cfg.env.name, **env_kw).dt)
         for k in ("basis", "degree"):
             v = getattr(cfg.tube, k)
             if v is not None:
@@ -102,9 +122,7 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
     import envs
     from stt_rl import reward
 
-    if not cfg.spec.path:
-        raise config_mod.ConfigError("spec.path is required (a spec TOML)")
-    spec = load_spec(cfg.spec.path)
+    spec = spec_of(cfg)
     tube = _tube(cfg, spec, run_dir)
     kw = dict(auto_reset=False, time_feature=True, horizon=float(spec.horizon))
     if spec.initial:
