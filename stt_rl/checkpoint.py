@@ -65,8 +65,14 @@ class Checkpointer:
         return self.manager.latest_step()
 
     def best_step(self):
-        s = self.manager.best_step()
-        return s if s is not None else self.manager.latest_step()
+        """The step with the highest score (satisfaction, then robustness); ties: the latest."""
+        best, best_score = None, -math.inf
+        for s in sorted(self.steps()):
+            sc = self.meta(s).get("score")
+            sc = -math.inf if sc is None else float(sc)
+            if best is None or sc >= best_score:
+                best, best_score = s, sc
+        return best
 
     def meta(self, step: int) -> dict:
         r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))

@@ -159,6 +159,7 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
     trainer = build_trainer(cfg, task.env)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     state, step = mgr.restore(trainer, which=checkpoint)
+    step_meta = mgr.meta(step)
     mgr.close()
     episodes = int(episodes or cfg.run.final_eval_episodes)
     evaluate, times = make_evaluator(task.env, trainer.policy, task.spec, task.tube,
@@ -173,7 +174,8 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
         summaries.append(summarize(res))
     summary = dict(summaries[0])
     summary.update(run_dir=os.path.abspath(run_dir), checkpoint=checkpoint,
-                   checkpoint_env_steps=int(step) * cfg.sac.num_envs,
+                   checkpoint_env_steps=int(step_meta.get("env_steps", step)),
+                   checkpoint_eval_satisfaction=step_meta.get("eval_satisfaction"),
                    env=cfg.env.name, backend=cfg.env.backend, reward=cfg.reward.kind,
                    time_aware=cfg.sac.time_aware)
     if trainer.num_seeds > 1:

@@ -1,0 +1,98 @@
+"""Config: TOML loading, CLI overrides, and the errors a user sees."""
+import tomllib
+
+import pytest
+
+from stt_rl import config as C
+
+
+def test_defaults_and_overrides():
+    cfg = C.load(None, ["sac.num_envs=4096", "run.seed=3", "sac.hidden_sizes=[64,32]",
+                        "sac.learning_rate=1e-3", "sac.layer_norm=true", "env.backend=mjx",
+                        'run.out_dir="runs/x y"', "env.overrides.disturbance=0.01",
+                        "sac.target_entropy=-0.5", "reward.gains=[1,2]"])
+    assert cfg.sac.num_envs == 4096 and cfg.run.seed == 3
+    assert cfg.sac.hidden_sizes == (64, 32)
+    assert cfg.sac.learning_rate == 1e-3 and cfg.sac.layer_norm is True
+    assert cfg.env.backend == "mjx" and cfg.run.out_dir == "runs/x y"
+    assert cfg.env.overrides == {"disturbance": 0.01}
+    assert cfg.reward.gains == (1.0, 2.0) and isinstance(cfg.reward.gains[0], float)
+    with pytest.raises(Exception):
+        cfg.sac.num_envs = 3  # frozen
+
+
+def test_round_trip_through_toml(tmp_path):
+    cfg = C.load(None, ["sac.hidden_sizes=[8]", "spec.formula='G[0,1] x >= 0'", "spec.variables=['x']",
+                        "spec.horizon=1.0", "tube.options.degree=4"])
+    text = C.dumps(cfg)
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    assert C.load(p) == cfg
+
+
+def test_paths_relative_to_config_file(tmp_path):
+    d = tmp_path / "exp"
+    d.mkdir()
+    (d / "c.toml").write_text('[spec]\npath = "specs/a.toml"\n[tube]\npath = "/abs/t.json"\n')
+    cfg = C.load(d / "c.toml")
+    assert cfg.spec.path == str(d / "specs" / "a.toml")
+    assert cfg.tube.path == "/abs/t.json"
+
+
+def test_unknown_key_lists_valid_ones(tmp_path):
+    with pytest.raises(C.ConfigError) as e:
+        C.load(None, ["sac.num_env=4"])
+    msg = str(e.value)
+    assert "sac.num_env" in msg and "num_envs" in msg and "batch_size" in msg
+    p = tmp_path / "c.toml"
+    p.write_text("[sac]\nbogus = 1\n")
+    with pytest.raises(C.ConfigError, match="valid keys of \\[sac\\].*updates_per_step"):
+        C.load(p)
+
+
+def test_unknown_section_lists_valid_ones(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[trainer]\nx = 1\n")
+    with pytest.raises(C.ConfigError, match="unknown section \\[trainer\\].*env, spec, tube, reward, sac, run"):
+        C.load(p)
+    with pytest.raises(C.ConfigError, match="valid sections"):
+        C.load(None, ["trainer.x=1"])
+
+
+@pytest.mark.parametrize("override, key", [
+    ("sac.num_envs=1.5", "sac.num_envs"),
+    ("sac.num_envs=true", "sac.num_envs"),
+    ("sac.layer_norm=1", "sac.layer_norm"),
+    ("sac.hidden_sizes=256", "sac.hidden_sizes"),
+    ("sac.hidden_sizes=[256,'a']", "sac.hidden_sizes[1]"),
+    ("sac.gamma=fast", "sac.gamma"),
+    ("run.out_dir=3", "run.out_dir"),
+])
+def test_type_error_names_the_key(override, key):
+    with pytest.raises(C.ConfigError) as e:
+        C.load(None, [override])
+    assert str(e.value).startswith(key + ":")
+
+
+def test_type_error_in_file_names_the_key(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[run]\ntotal_steps = \"many\"\n")
+    with pytest.raises(C.ConfigError, match="run.total_steps: expected int"):
+        C.load(p)
+
+
+@pytest.mark.parametrize("bad", ["sac", "num_envs=3", "sac.num_envs", "sac.num_envs=", ".x=1",
+                                 "sac.hidden_sizes=[1,", "sac.num_envs==3"])
+def test_bad_override_syntax(bad):
+    with pytest.raises(C.ConfigError, match="bad override|not a TOML value|expected"):
+        C.load(None, [bad])
+
+
+def test_subkey_of_non_table_is_an_error():
+    with pytest.raises(C.ConfigError, match="not a table"):
+        C.load(None, ["sac.num_envs.x=3"])
+
+
+def test_quickstart_config_loads():
+    cfg = C.load("experiments/quickstart.toml")
+    assert cfg.spec.formula and cfg.run.stop_at_satisfaction

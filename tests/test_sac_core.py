@@ -1,0 +1,162 @@
+"""SAC core on a tiny tube-tracking task: it learns, the buffer inserts in place, truncation
+bootstraps, checkpoints round-trip, the time feature is dropped for the ablation."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from stt_rl.config import SACConfig
+from stt_rl.evaluate import rollout
+from stt_rl.sac import buffer as rb
+from stt_rl.sac import make_train, squashed_sample
+from stt_rl.sac.toy import BandTracking
+
+CFG = SACConfig(num_envs=16, batch_size=64, updates_per_step=2, hidden_sizes=(32, 32),
+                buffer_size=20_000, learning_starts=640, learning_rate=3e-3)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return BandTracking()
+
+
+@pytest.fixture(scope="module")
+def trained(env):
+    tr = make_train(CFG, env, chunk_iterations=80)
+    state = tr.init(jax.random.PRNGKey(0))
+    history = []
+    for _ in range(8):
+        state, m = tr.train_chunk(state)
+        history.append(jax.device_get(m))
+    return tr, state, history
+
+
+def band_satisfaction(env, tr, params, n=200):
+    steps = env.steps
+    out = rollout(env, tr.policy, params, jax.random.split(jax.random.PRNGKey(7), n), steps)
+    x = np.asarray(out["states"][..., 0])
+    t = np.arange(steps + 1) * env.dt
+    lo, hi = env.band(t)
+    inside = (x >= np.asarray(lo)) & (x <= np.asarray(hi))
+    return float(np.mean(np.all(inside, axis=1))), np.asarray(out["inputs"])
+
+
+def test_learns_to_stay_in_the_band(env, trained):
+    tr, state, history = trained
+    sat, inputs = band_satisfaction(env, tr, tr.seed_params(state))
+    assert sat == 1.0, f"satisfaction {sat}"
+    assert np.max(np.abs(inputs)) <= env.u_max + 1e-6
+    # learning happened: alpha tuned down, returns improved
+    assert history[-1]["alpha"][0] < history[1]["alpha"][0]
+    assert history[-1]["episode_return"][0] > history[0]["episode_return"][0]
+
+
+def test_counters(trained):
+    tr, state, _ = trained
+    assert int(state.step[0]) == 8 * 80
+    warm = CFG.learning_starts // CFG.num_envs
+    assert int(state.updates[0]) == (8 * 80 - warm + 1) * CFG.updates_per_step
+    assert int(state.buffer.filled[0]) == 8 * 80
+
+
+def test_insert_is_in_place_under_donation():
+    buf = rb.init(1000, 8, 5)
+    fn = jax.jit(rb.insert, donate_argnums=0)
+    hlo = fn.lower(buf, jnp.ones((8, 5))).compile().as_text()
+    assert "dynamic-update-slice" in hlo or "dynamic_update_slice" in hlo
+    # the output aliases the donated input: no O(capacity) copy
+    assert "input_output_alias" in hlo or "may-alias" in hlo or "must-alias" in hlo
+    ptr = buf.data.unsafe_buffer_pointer()
+    out = fn(buf, jnp.ones((8, 5)))
+    assert out.data.unsafe_buffer_pointer() == ptr
+    assert int(out.position) == 1 and float(out.data[0].sum()) == 40.0
+
+
+def test_ring_wraps():
+    buf = rb.init(3, 2, 1)
+    for i in range(5):
+        buf = rb.insert(buf, jnp.full((2, 1), float(i)))
+    assert int(buf.position) == 2 and int(buf.filled) == 3
+    np.testing.assert_array_equal(np.asarray(buf.data[:, 0, 0]), [3.0, 4.0, 2.0])
+
+
+def test_sampling_uniform_and_stratified():
+    row, col = rb.sample_coords(jax.random.PRNGKey(0), jnp.int32(10), 64, 16, shape=(500,))
+    row, col = np.asarray(row), np.asarray(col)
+    assert row.min() == 0 and row.max() == 9
+    # sample j draws from env slice j: with 16 envs and 64 samples, 4 samples per env
+    np.testing.assert_array_equal(col // 1, np.broadcast_to(np.arange(64) // 4, col.shape))
+    row, col = rb.sample_coords(jax.random.PRNGKey(1), jnp.int32(5), 4, 16, shape=(1000,))
+    counts = np.bincount(np.asarray(col).ravel(), minlength=16)
+    assert counts.min() > 0.7 * counts.mean()
+    for j in range(4):
+        assert set(np.unique(np.asarray(col)[:, j])) == set(range(4 * j, 4 * j + 4))
+
+
+def test_squashed_logprob_matches_change_of_variables():
+    mean, log_std = jnp.array([[0.3, -1.0]]), jnp.array([[-0.5, 0.2]])
+    eps = jnp.array([[0.7, -0.4]])
+    a, logp = squashed_sample(mean, log_std, eps)
+    pre = mean + jnp.exp(log_std) * eps
+    ref = jax.scipy.stats.norm.logpdf(pre, mean, jnp.exp(log_std)) - jnp.log(1 - jnp.tanh(pre) ** 2)
+    np.testing.assert_allclose(logp, ref.sum(-1), rtol=1e-5)
+    np.testing.assert_allclose(a, jnp.tanh(pre))
+
+
+def test_truncation_is_not_terminal(env, trained):
+    tr, state, _ = trained
+    layout = rb.Layout(env.observation_size, env.action_size)
+    data = np.asarray(state.buffer.data[0])[: int(state.buffer.filled[0])]
+    obs, act, rew, disc, nobs = layout.unpack(data)
+    # the last transition of the episode reached the horizon: discount stays 1 (bootstrap), and
+    # the stored next observation is the true one at t = t_f, not the reset state
+    assert np.all(disc == 1.0)
+    np.testing.assert_allclose(nobs[env.steps - 1, :, 1], 1.0)
+    np.testing.assert_allclose(obs[env.steps - 1, :, 1], (env.steps - 1) / env.steps, rtol=1e-6)
+    # the env was reset afterwards: 8 * 80 steps are 16 whole episodes
+    np.testing.assert_allclose(np.asarray(state.env_state.obs[0][:, 1]), 0.0)
+    np.testing.assert_allclose(obs[env.steps, :, 1], 0.0)
+
+
+def test_time_unaware_drops_the_time_input(env):
+    import dataclasses
+    tr = make_train(dataclasses.replace(CFG, time_aware=False), env, chunk_iterations=2)
+    state = tr.init(jax.random.PRNGKey(0))
+    k = state.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"]
+    assert k.shape[-2] == env.observation_size - 1
+    obs = jnp.array([[0.1, 0.0], [0.1, 0.9]])
+    a = tr.policy(tr.seed_params(state), obs)
+    np.testing.assert_allclose(a[0], a[1])
+
+
+def test_checkpoint_round_trip(env, trained, tmp_path):
+    from stt_rl.checkpoint import Checkpointer
+
+    tr, state, _ = trained
+    before = jax.device_get(state)
+    mgr = Checkpointer(tmp_path / "ck", keep=2)
+    mgr.save(3, state, {"eval_satisfaction": 0.5, "eval_robustness_mean": 0.1, "chunk": 3})
+    mgr.save(4, state, {"eval_satisfaction": 1.0, "eval_robustness_mean": -0.1, "chunk": 4})
+    mgr.save(5, state, {"eval_satisfaction": 0.9, "eval_robustness_mean": 0.3, "chunk": 5})
+    mgr.save(6, state, {"eval_satisfaction": 0.2, "eval_robustness_mean": 0.3, "chunk": 6})
+    assert sorted(mgr.steps()) == [4, 5, 6]  # last 2 + the best
+    assert mgr.best_step() == 4 and mgr.latest_step() == 6
+    restored, step = mgr.restore(tr, which="last")
+    assert step == 6 and mgr.meta(6)["chunk"] == 6
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(np.asarray(a), np.asarray(b)),
+                 before, jax.device_get(restored))
+    # a restored state trains on exactly as the original would
+    s1, m1 = tr.train_chunk(restored)
+    mgr.close()
+    s2, m2 = tr.train_chunk(jax.device_put(before, tr.state_shardings))
+    np.testing.assert_array_equal(np.asarray(m1["critic_loss"]), np.asarray(m2["critic_loss"]))
+
+
+def test_num_seeds_vmaps(env):
+    import dataclasses
+    tr = make_train(dataclasses.replace(CFG, num_seeds=2, learning_starts=64), env, chunk_iterations=8)
+    state = tr.init(jax.random.PRNGKey(0))
+    state, m = tr.train_chunk(state)
+    assert m["critic_loss"].shape == (2,)
+    assert not np.allclose(np.asarray(m["critic_loss"][0]), np.asarray(m["critic_loss"][1]))
+    assert state.buffer.data.shape[0] == 2
