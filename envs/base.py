@@ -1,0 +1,184 @@
+"""The bare dynamics environment: physical state, input map and clock, nothing else.
+
+`DynamicsEnv` is a brax `Env`. Its observation is the physical state x (in `state_names` order), its
+reward is 0 and it never ends an episode: the tube reward, the time feature, the horizon, auto-reset,
+disturbances and NaN handling are wrappers (`envs.wrappers`). A backend supplies four methods:
+`init_pipeline(x0)`, `pipeline_step(pipeline_state, u)`, `physical_state(pipeline_state)` and
+`with_physical_state(pipeline_state, x)`. The analytic backends keep x in obs alone
+(pipeline_state None).
+
+State layout (the contract the wrappers and the trainer read):
+  obs              x, float32 [n]
+  info["u"]        physical input applied by the last step, float32 [m] (zeros after reset)
+  info["step"]     steps since reset, int32; the state's time is step * dt
+  info["rng"]      PRNG key owned by the episode: reset draws x0 from it, wrappers split it
+"""
+from __future__ import annotations
+
+from typing import Callable, Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+Array = jax.Array
+
+
+def initial_box(initial: Mapping[str, Sequence[float] | float], state_names: Sequence[str]):
+    """(lo, hi) arrays of the initial box, in state order; every state variable must be given."""
+    unknown = sorted(set(initial) - set(state_names))
+    missing = [n for n in state_names if n not in initial]
+    if unknown or missing:
+        raise ValueError(
+            f"initial set: unknown variables {unknown}, missing {missing}; the state is {tuple(state_names)}"
+        )
+    lo, hi = [], []
+    for name in state_names:
+        iv = np.atleast_1d(np.asarray(initial[name], np.float64))
+        a, b = (float(iv[0]), float(iv[-1]))
+        if b < a:
+            raise ValueError(f"initial set: {name} = [{a}, {b}] has lo > hi")
+        lo.append(a)
+        hi.append(b)
+    return np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+
+
+class DynamicsEnv(Env):
+    """Physical dynamics with actions in [-1, 1]^m; subclasses provide the pipeline."""
+
+    def __init__(self, *, name: str, state_names: Sequence[str], input_set, dt: float, horizon: float,
+                 initial: Mapping[str, Sequence[float]], backend: str):
+        self.name = name
+        self.state_names = tuple(state_names)
+        self.input_set = input_set
+        self.dt = float(dt)
+        self.horizon = float(horizon)
+        if self.dt <= 0 or self.horizon <= 0:
+            raise ValueError(f"dt and horizon must be positive, got dt={dt}, horizon={horizon}")
+        self.initial = {k: tuple(float(v) for v in np.atleast_1d(initial[k])) for k in initial}
+        self._init_lo, self._init_hi = initial_box(initial, self.state_names)
+        self._backend = backend
+
+    # -- what a backend provides -------------------------------------------------------------
+    def init_pipeline(self, x0: Array):
+        raise NotImplementedError
+
+    def pipeline_step(self, pipeline_state, u: Array):
+        raise NotImplementedError
+
+    def physical_state(self, pipeline_state) -> Array:
+        raise NotImplementedError
+
+    def with_physical_state(self, pipeline_state, x: Array):
+        raise NotImplementedError
+
+    # -- brax Env ----------------------------------------------------------------------------
+    @property
+    def input_limit(self):
+        """The physical input set (`BoxInput(low, high)` or `BallInput(radius, dim)`)."""
+        return self.input_set
+
+    @property
+    def n_state(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def num_steps(self) -> int:
+        """Steps in one episode: round(horizon / dt)."""
+        return int(round(self.horizon / self.dt))
+
+    def sample_initial(self, rng: Array) -> Array:
+        return jax.random.uniform(rng, (self.n_state,), jnp.float32, self._init_lo, self._init_hi)
+
+    def reset(self, rng: Array) -> State:
+        if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
+            rng = jax.random.key_data(rng)  # raw keys select cleanly under jnp.where
+        rng, key = jax.random.split(rng)
+        x0 = self.sample_initial(key)
+        ps = self.init_pipeline(x0)
+        info = {
+            "u": jnp.zeros((self.action_size,), jnp.float32),
+            "step": jnp.zeros((), jnp.int32),
+            "rng": rng,
+        }
+        zero = jnp.zeros((), jnp.float32)
+        return State(pipeline_state=ps, obs=self.physical_state(ps), reward=zero, done=zero,
+                     metrics={}, info=info)
+
+    def step(self, state: State, action: Array) -> State:
+        u = self.input_set.to_physical(action)
+        ps = self.pipeline_step(state.pipeline_state, u)
+        info = dict(state.info)
+        info["u"] = u
+        info["step"] = state.info["step"] + 1
+        zero = jnp.zeros_like(state.reward)
+        return state.replace(pipeline_state=ps, obs=self.physical_state(ps), reward=zero,
+                             done=zero, info=info)
+
+    def replace_physical_state(self, state: State, x: Array) -> State:
+        """The same state with its physical state set to x (used by `Disturbance`)."""
+        ps = self.with_physical_state(state.pipeline_state, x)
+        return state.replace(pipeline_state=ps, obs=self.physical_state(ps))
+
+    @property
+    def observation_size(self) -> int:
+        return self.n_state
+
+    @property
+    def action_size(self) -> int:
+        return self.input_set.dim
+
+    @property
+    def backend(self) -> str:
+        return self._backend
+
+
+class AnalyticEnv(DynamicsEnv):
+    """A closed-form or RK4 flow x+ = flow(x, u) with u held over the step.
+
+    The state lives in obs[..., :n] alone (pipeline_state is None): one array fewer to carry and
+    select in every wrapper, which XLA:CPU rewards (it duplicates work into each output's fusion).
+    """
+
+    def __init__(self, flow: Callable[[Array, Array], Array], **kw):
+        super().__init__(backend="analytic", **kw)
+        self._flow = flow
+
+    def flow(self, x: Array, u: Array) -> Array:
+        """The physical step x_{t+1} = flow(x_t, u_t) with u held over dt."""
+        return self._flow(x, u)
+
+    def reset(self, rng: Array) -> State:
+        state = super().reset(rng)
+        return state.replace(pipeline_state=None)
+
+    def init_pipeline(self, x0):
+        return x0
+
+    def physical_state(self, x):
+        return x
+
+    def step(self, state: State, action: Array) -> State:
+        u = self.input_set.to_physical(action)
+        x = self._flow(state.obs[..., :self.n_state], u)
+        info = dict(state.info)
+        info["u"] = u
+        info["step"] = state.info["step"] + 1
+        zero = jnp.zeros_like(state.reward)
+        return state.replace(obs=x, reward=zero, done=zero, info=info)
+
+    def replace_physical_state(self, state: State, x: Array) -> State:
+        return state.replace(obs=x)
+
+
+def rk4(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float, substeps: int) -> Array:
+    """`substeps` classical RK4 steps of x' = f(x, u) over dt, unrolled so XLA fuses them."""
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + (0.5 * h) * k1, u)
+        k3 = f(x + (0.5 * h) * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    return x

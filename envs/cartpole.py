@@ -1,0 +1,39 @@
+"""Cart-pole with Florian's (2007) corrected equations, theta = 0 upright, RK4 sub-steps."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from envs.base import AnalyticEnv, rk4
+from envs.config import CartpoleConfig
+from envs.inputs import BoxInput
+
+STATE_NAMES = ("x", "x_dot", "theta", "theta_dot")
+# One RK4 step of 0.02 s is already within 1e-4 relative of the exact flow: measured against
+# solve_ivp (DOP853, rtol 1e-12) in float64 over |x|<=6, |x_dot|<=10, |theta|<=2 pi, |theta_dot|<=15,
+# |F|<=20: worst error 8e-7 of ||x|| and 4e-5 of the step's increment (2 sub-steps: 5e-8, 2e-6).
+DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 4}
+
+
+def derivative(s, u, *, g, m_c, m_p, l):
+    xd, th, thd = s[..., 1], s[..., 2], s[..., 3]
+    f = u[..., 0]
+    m = m_c + m_p
+    sin, cos = jnp.sin(th), jnp.cos(th)
+    thdd = (g * sin - cos * (f + m_p * l * thd * thd * sin) / m) / (l * (4.0 / 3.0 - m_p * cos * cos / m))
+    xdd = (f + m_p * l * (thd * thd * sin - thdd * cos)) / m
+    return jnp.stack([xd, xdd, thd, thdd], axis=-1)
+
+
+def input_set(cfg: CartpoleConfig) -> BoxInput:
+    return BoxInput.symmetric((cfg.f_max,))
+
+
+def analytic(cfg: CartpoleConfig) -> AnalyticEnv:
+    n = cfg.substeps or DEFAULT_SUBSTEPS["analytic"]
+    p = dict(g=cfg.g, m_c=cfg.m_c, m_p=cfg.m_p, l=cfg.l)
+
+    def flow(x, u):
+        return rk4(lambda s, a: derivative(s, a, **p), x, u, cfg.dt, n)
+
+    return AnalyticEnv(flow, name="cartpole", state_names=STATE_NAMES, input_set=input_set(cfg),
+                       dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)

@@ -1,0 +1,282 @@
+"""Wrappers, one concern each. Attribute lookup falls through to the wrapped env, so `env.dt`,
+`env.horizon`, `env.state_names`, `env.input_limit`, `env.num_steps` work through any stack.
+
+The canonical stack (what `envs.make` builds, innermost first):
+
+    DynamicsEnv -> Disturbance -> TubeReward -> TimeAugmentation -> EpisodeLength
+                -> NonFiniteGuard -> AutoReset
+
+Every wrapper keeps the contract: `obs[..., :n]` is the physical state, `info["step"]` the clock.
+All work on one environment and under `jax.vmap`; `AutoReset` also takes a batched env (`Vmap`),
+where it resets with one `lax.cond` per batch instead of a select per environment.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+from brax.envs.base import Wrapper as _BraxWrapper
+
+from envs.base import DynamicsEnv
+
+
+def sum_last(x):
+    """Sum over a small static last axis as unrolled adds: XLA fuses these into the step's loop,
+    where a reduce would split it (measured: a reduce in the guard cost 2x throughput)."""
+    acc = x[..., 0]
+    for i in range(1, x.shape[-1]):
+        acc = acc + x[..., i]
+    return acc
+
+
+class Wrapper(_BraxWrapper):
+    """brax's wrapper: forwards reset/step/sizes, and any other attribute, to `self.env`."""
+
+
+def _as_raw_key(rng):
+    if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(rng)
+    return rng
+
+
+def _where(pred, a, b):
+    """Per-leaf select with a scalar or leading-batch predicate."""
+    def sel(x, y):
+        p = jnp.reshape(pred, pred.shape + (1,) * (x.ndim - pred.ndim))
+        return jnp.where(p, x, y)
+    return jax.tree.map(sel, a, b)
+
+
+def per_variable(value, names: Sequence[str], what: str) -> np.ndarray:
+    """A scalar, a sequence in `names` order, or a {name: value} dict (missing names get 0)."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ValueError(f"{what}: unknown variables {unknown}; valid: {tuple(names)}")
+        return np.asarray([float(value.get(n, 0.0)) for n in names], np.float32)
+    arr = np.broadcast_to(np.asarray(value, np.float32), (len(names),)).copy()
+    return arr
+
+
+class TimeAugmentation(Wrapper):
+    """Appends t / t_f to the observation (the time-aware state of the paper, normalized)."""
+
+    def _augment(self, state: State) -> State:
+        tau = state.info["step"].astype(jnp.float32) * np.float32(self.env.dt / self.env.horizon)
+        return state.replace(obs=jnp.concatenate([state.obs, tau[..., None]], axis=-1))
+
+    def reset(self, rng):
+        return self._augment(self.env.reset(rng))
+
+    def step(self, state, action):
+        return self._augment(self.env.step(state, action))
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size + 1
+
+
+class TubeReward(Wrapper):
+    """Adds the paper's tube reward, read from a Tube's `at(t)` inside the jitted step.
+
+    rect (eq. reward_rect): sum_i k_i min(x_i - l_i(t), u_i(t) - x_i).
+    ball (eq. reward_sph):  k (r(t) - ||x - c(t)||_2).
+    `tube.variables` are matched by name to `env.state_names`. at="next" scores the post-step state
+    x_{t+1} at t+1 (so the last state x_T is scored and the reward depends on the action);
+    at="current" scores x_t at t, as Alg. 1 line 9 of the paper (the reward ignores the action).
+    """
+
+    def __init__(self, env: Env, tube: Any, gains: Any = 1.0, at: str = "next"):
+        super().__init__(env)
+        if at not in ("next", "current"):
+            raise ValueError(f"TubeReward at= must be 'next' or 'current', got {at!r}")
+        shape = getattr(tube, "shape", None)
+        if shape not in ("rect", "ball"):
+            raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
+        names = tuple(env.state_names)
+        missing = [v for v in tube.variables if v not in names]
+        if missing:
+            raise ValueError(f"tube variables {missing} are not state variables {names}")
+        self.tube = tube
+        self.at = at
+        self._idx = tuple(names.index(v) for v in tube.variables)
+        d = len(self._idx)
+        if shape == "rect":
+            self._gains = per_variable(gains, tuple(tube.variables), "reward_gains")
+        else:
+            g = np.asarray(gains, np.float32)
+            if g.size != 1:
+                raise ValueError(f"a ball tube takes one scalar gain k, got {gains!r}")
+            self._gains = np.float32(g.reshape(()))
+        self._d = d
+
+    def tube_reward(self, obs, step):
+        """r'(x, t) for the state in obs (physical part first) at time step * dt."""
+        t = step.astype(jnp.float32) * np.float32(self.env.dt)
+        # Static slices, not a gather: XLA fuses these into the step.
+        xs = jnp.stack([obs[..., i] for i in self._idx], axis=-1)
+        if self.tube.shape == "rect":
+            lo, hi = self.tube.at(t)
+            return sum_last(self._gains * jnp.minimum(xs - lo, hi - xs))
+        center, radius = self.tube.at(t)
+        dist = jnp.sqrt(sum_last(jnp.square(xs - center)))
+        return self._gains * (radius - dist)
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        scored = new if self.at == "next" else state
+        r = self.tube_reward(scored.obs, scored.info["step"])
+        return new.replace(reward=new.reward + r.astype(new.reward.dtype))
+
+
+class EpisodeLength(Wrapper):
+    """Truncates at `num_steps` (default round(horizon / dt)): done = 1, info["truncation"] = 1."""
+
+    def __init__(self, env: Env, num_steps: int | None = None):
+        super().__init__(env)
+        self._num_steps = int(num_steps) if num_steps is not None else int(env.num_steps)
+
+    @property
+    def num_steps(self) -> int:
+        return self._num_steps
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["truncation"] = jnp.zeros_like(state.reward)
+        return state
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        at_end = new.info["step"] >= self._num_steps
+        trunc = jnp.where(at_end, 1.0 - new.done, 0.0).astype(new.reward.dtype)
+        info = dict(new.info)
+        info["truncation"] = trunc
+        return new.replace(done=jnp.where(at_end, jnp.ones_like(new.done), new.done), info=info)
+
+
+class NonFiniteGuard(Wrapper):
+    """A NaN/inf observation or reward terminates the episode and is counted.
+
+    The offending step is undone: its pipeline state and observation are replaced by the last finite
+    ones (so `AutoReset` above, or the user, resets from a finite state), its reward by
+    `nonfinite_reward`, done = 1, truncation = 0, and metrics["nonfinite"] (NaN/inf terminations
+    since `reset`) grows by one.
+    """
+
+    def __init__(self, env: Env, nonfinite_reward: float = 0.0):
+        super().__init__(env)
+        self.nonfinite_reward = float(nonfinite_reward)
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.metrics["nonfinite"] = jnp.zeros_like(state.reward)
+        return state
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        # One sum is non-finite iff some entry is (barring float32 overflow of the sum itself).
+        # The reward is not part of the test: it is finite whenever the state is (the tube is
+        # finite), and testing it makes XLA:CPU re-evaluate the tube in every output's fusion.
+        bad = ~jnp.isfinite(sum_last(new.obs))
+        info = dict(new.info)
+        if "truncation" in info:
+            info["truncation"] = jnp.where(bad, 0.0, info["truncation"]).astype(info["truncation"].dtype)
+        metrics = dict(new.metrics)
+        metrics["nonfinite"] = state.metrics["nonfinite"] + bad.astype(new.reward.dtype)
+        return new.replace(
+            pipeline_state=_where(bad, state.pipeline_state, new.pipeline_state),
+            obs=jnp.where(bad[..., None], state.obs, new.obs),
+            reward=jnp.where(bad, jnp.asarray(self.nonfinite_reward, new.reward.dtype), new.reward),
+            done=jnp.where(bad, jnp.ones_like(new.done), new.done),
+            metrics=metrics, info=info)
+
+
+class AutoReset(Wrapper):
+    """When an episode ends, replaces the state by a fresh reset drawn from the episode's rng.
+
+    Unlike brax's AutoResetWrapper (which restores the cached first state), every episode starts
+    from a new random initial state. The returned state keeps the ended step's reward, done,
+    truncation and metrics; info["final_obs"] holds the observation before the reset (what a
+    critic bootstraps from at truncation); info["step"] restarts at 0.
+    On a batched env (`Vmap` below) the reset runs inside one lax.cond(any(done)).
+    """
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["final_obs"] = state.obs
+        return state
+
+    def _merge(self, done, new, fresh):
+        info = dict(new.info)
+        info["final_obs"] = new.obs
+        info["step"] = jnp.where(done, fresh.info["step"], new.info["step"])
+        info["rng"] = _where(done, fresh.info["rng"], new.info["rng"])
+        return new.replace(pipeline_state=_where(done, fresh.pipeline_state, new.pipeline_state),
+                           obs=_where(done, fresh.obs, new.obs), info=info)
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        done = new.done > 0
+        if done.ndim == 0:
+            return self._merge(done, new, self.env.reset(new.info["rng"]))
+
+        def with_reset(new):
+            return self._merge(done, new, self.env.reset(new.info["rng"]))
+
+        def without(new):
+            info = dict(new.info)
+            info["final_obs"] = new.obs
+            return new.replace(info=info)
+
+        return jax.lax.cond(jnp.any(done), with_reset, without, new)
+
+
+class Disturbance(Wrapper):
+    """Bounded, seeded additive disturbance: x_{t+1} = f(x_t, u_t) + w_t, w_t ~ U[-b, b]^n.
+
+    b is per state variable (scalar, sequence or {name: b}); w is drawn from the episode's rng, so
+    a reset key fixes the whole disturbance sequence. Must wrap the `DynamicsEnv` directly, since it
+    rewrites the physical state.
+    """
+
+    def __init__(self, env: Env, bound: Any):
+        if not isinstance(env, DynamicsEnv):
+            raise TypeError("Disturbance must wrap the bare DynamicsEnv (envs.dynamics(...)) directly")
+        super().__init__(env)
+        self.bound = per_variable(bound, env.state_names, "disturbance")
+        if np.any(self.bound < 0):
+            raise ValueError(f"disturbance bounds must be >= 0, got {self.bound}")
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        rng, key = jax.random.split(new.info["rng"])
+        w = jax.random.uniform(key, new.obs.shape, jnp.float32, -self.bound, self.bound)
+        new = self.env.replace_physical_state(new, new.obs + w)
+        info = dict(new.info)
+        info["rng"] = rng
+        info["disturbance"] = w
+        return new.replace(info=info)
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["disturbance"] = jnp.zeros_like(state.obs)
+        return state
+
+
+class Vmap(Wrapper):
+    """A batch of `num_envs` environments: reset(rng) splits one key, step takes [B, m] actions."""
+
+    def __init__(self, env: Env, num_envs: int):
+        super().__init__(env)
+        self.num_envs = int(num_envs)
+
+    def reset(self, rng):
+        rng = _as_raw_key(rng)
+        keys = jax.random.split(rng, self.num_envs) if rng.ndim == 1 else rng
+        return jax.vmap(self.env.reset)(keys)
+
+    def step(self, state, action):
+        return jax.vmap(self.env.step)(state, action)
