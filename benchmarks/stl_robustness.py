@@ -123,7 +123,8 @@ def bench_case(name, formula, names, dt, B, T, reps, stljax_chunk, stljax_max, s
     t = _timeit(lambda: robustness_trace(formula, X, dt, variables=names), reps)
     row["ours_trace_s"] = t
     row["ours_trace_traj_per_s"] = B / t
-    ours = np.asarray(robustness(formula, X, dt, variables=names, until="standard"))
+    ours = {u: np.asarray(robustness(formula, X, dt, variables=names, until=u))
+            for u in ("paper", "standard")}
 
     if _stljax_version() is None:
         row["stljax"] = "not installed (pip install stljax==1.1.3)"
@@ -145,8 +146,10 @@ def bench_case(name, formula, names, dt, B, T, reps, stljax_chunk, stljax_max, s
         row["stljax_traj_measured"] = done
         row["stljax_traj_per_s"] = done / t
         row["stljax_extrapolated"] = done < B
-        # Until in stljax is the standard (phi1 before t1) convention; G/F agree exactly.
-        row["max_abs_diff_vs_ours_standard"] = float(np.max(np.abs(vals - ours[:done])))
+        # stljax's until asks phi1 on [t, t1] (t1 included): for U[0,b] that is our "paper"
+        # convention. G and F agree exactly.
+        for u in ("paper", "standard"):
+            row[f"max_abs_diff_vs_ours_{u}"] = float(np.max(np.abs(vals - ours[u][:done])))
         row["speedup_rho0"] = row["ours_rho0_traj_per_s"] / row["stljax_traj_per_s"]
         row["speedup_trace"] = row["ours_trace_traj_per_s"] / row["stljax_traj_per_s"]
     except Exception as e:  # out of memory, or an API change
