@@ -260,11 +260,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             last_sat = ev["satisfaction"]
             reached = sat_all >= 1.0
         row["wall_time_s"] = wall()
-        if is_eval:
-            meta.update(eval_satisfaction=row["eval_satisfaction"],
-                        eval_robustness_mean=row["eval_robustness_mean"],
-                        eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
-            mgr.save(chunk, state, meta)
         with open(metrics_path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
         if writer is not None:
@@ -273,6 +268,13 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 if v is not None and not (isinstance(v, float) and math.isnan(v)):
                     writer.add_scalar(k, v, env_steps)
             writer.flush()
+        # The row goes first: a kill between the two leaves a row past the last checkpoint, which
+        # --resume truncates; the other order could lose the checkpoint's own row.
+        if is_eval:
+            meta.update(eval_satisfaction=row["eval_satisfaction"],
+                        eval_robustness_mean=row["eval_robustness_mean"],
+                        eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
+            mgr.save(chunk, state, meta)
         if cfg.run.progress:
             done_frac = chunk / total_chunks
             rate = (chunk - chunk_start) * per_chunk / max(time.time() - t_run, 1e-9)

@@ -1,0 +1,120 @@
+"""`python -m stt_rl.train` end to end on tiny settings: the run directory, `--resume` after a
+SIGKILL giving the same metrics as an uninterrupted run, and `python -m stt_rl.evaluate`."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+TINY = [
+    "sac.num_envs=16", "sac.batch_size=32", "sac.updates_per_step=1", "sac.hidden_sizes=[16,16]",
+    "sac.learning_starts=800", "sac.buffer_size=20000", "run.total_steps=9600",
+    "run.eval_every=1600", "run.log_every=800", "run.eval_episodes=20", "run.final_eval_episodes=50",
+    "run.stop_at_satisfaction=false", "run.keep_checkpoints=2",
+]
+WALL = {"wall_time_s", "steps_per_s", "updates_per_s"}
+
+
+def _env():
+    env = dict(os.environ)
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    return env
+
+
+def _train(args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "stt_rl.train", *args], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("runs")
+    out = d / "full"
+    p = _train(["experiments/quickstart.toml", *TINY, f"run.out_dir={out}"])
+    so, se = p.communicate(timeout=900)
+    assert p.returncode == 0, se[-4000:]
+    return d, out, so, se
+
+
+def test_run_dir_holds_everything(full_run):
+    _, out, so, se = full_run
+    for f in ("config.toml", "tube.json", "metrics.csv", "eval.json", "eval.md", "eval.npz",
+              "learning_curves.png", "trajectories.png", "inputs.png"):
+        assert (out / f).is_file(), f
+    assert any(n.startswith("events") for n in os.listdir(out / "tb"))
+    steps = sorted(int(n) for n in os.listdir(out / "checkpoints") if n.isdigit())
+    assert 2 <= len(steps) <= 3  # last 2 and the best
+    rows = _rows(out / "metrics.csv")
+    assert [int(r["env_steps"]) for r in rows] == list(range(800, 9601, 800))
+    evals = [r for r in rows if r["eval_satisfaction"]]
+    assert len(evals) == 6
+    for r in evals:
+        assert 0.0 <= float(r["eval_satisfaction"]) <= 1.0
+        assert r["eval_robustness_mean"] and r["alpha"] and float(r["steps_per_s"]) > 0
+    assert all(float(a["wall_time_s"]) < float(b["wall_time_s"]) for a, b in zip(rows, rows[1:]))
+    ev = json.loads((out / "eval.json").read_text())
+    assert ev["episodes"] == 50 and 0 <= ev["satisfaction"] <= 1 and ev["input_limit_kept"]
+    npz = np.load(out / "eval.npz")
+    assert npz["states"].shape == (50, 51, 3) and npz["actions"].shape == (50, 50, 2)
+    assert npz["inputs"].shape == (50, 50, 2) and npz["times"].shape == (51,)
+    assert npz["robustness"].shape == (50,)
+    assert "steps/s" in se and "ETA" in se and "satisfaction" in so
+
+
+def test_resume_after_kill_matches(full_run):
+    d, full, _, _ = full_run
+    out = d / "killed"
+    args = ["experiments/quickstart.toml", *TINY, f"run.out_dir={out}", f"tube.path={full / 'tube.json'}"]
+    p = _train([*args, "--no-eval"])
+    ck = out / "checkpoints"
+    t0 = time.time()
+    while time.time() - t0 < 600:
+        if ck.is_dir() and any(n.isdigit() for n in os.listdir(ck)):
+            break
+        if p.poll() is not None:
+            break
+        time.sleep(0.02)
+    assert p.poll() is None, "the run finished before it could be killed"
+    os.kill(p.pid, signal.SIGKILL)
+    p.communicate()
+    killed_rows = _rows(out / "metrics.csv")
+    assert len(killed_rows) < 12
+    r = _train(["--resume", str(out), "--no-eval"])
+    so, se = r.communicate(timeout=900)
+    assert r.returncode == 0, se[-4000:]
+    assert "resumed" in se
+    a, b = _rows(full / "metrics.csv"), _rows(out / "metrics.csv")
+    assert [x["env_steps"] for x in a] == [x["env_steps"] for x in b]
+    for x, y in zip(a, b):
+        for k in x:
+            if k in WALL:
+                continue
+            assert x[k] == y[k], (x["env_steps"], k, x[k], y[k])
+
+
+def test_evaluate_cli(full_run, tmp_path):
+    _, out, _, _ = full_run
+    npz = tmp_path / "e.npz"
+    r = subprocess.run([sys.executable, "-m", "stt_rl.evaluate", str(out), "--episodes", "30",
+                        "--out", str(npz), "--checkpoint", "last", "--no-figures"],
+                       env=_env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-4000:]
+    assert np.load(npz)["states"].shape[0] == 30
+    ev = json.loads((out / "eval.json").read_text())
+    assert ev["episodes"] == 30 and ev["checkpoint"] == "last" and ev["checkpoint_env_steps"] == 9600
+
+
+def test_cli_errors(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "stt_rl.train", "experiments/quickstart.toml", "sac.nope=1"],
+                       env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "valid keys of [sac]" in r.stderr
