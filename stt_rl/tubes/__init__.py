@@ -4,14 +4,7 @@ from .basis import Basis
 from .tube import SCHEMA_VERSION, Tube, TubeInfeasibleError, TubeTimeoutError, load
 
 __all__ = ["Basis", "Tube", "load", "synthesize", "verify", "TubeInfeasibleError",
-           "TubeTimeoutError", "SCHEMA_VERSION"]
+           "TubeTimeoutError", "SCHEMA_VERSION", "SynthesisSettings"]
 
-
-def __getattr__(name):  # lazy: synthesis pulls in scipy, verify pulls in stt_rl.stl
-    if name == "synthesize":
-        from .synthesize import synthesize
-        return synthesize
-    if name == "verify":
-        from .verify import verify
-        return verify
-    raise AttributeError(name)
+from .synthesize import SynthesisSettings, synthesize  # noqa: E402
+from .verify import verify  # noqa: E402

@@ -1,0 +1,191 @@
+"""Figures of a tube: each dimension against time (the spec's regions as bands), a 2-D view with
+the regions drawn and the tube swept over many times, and a 3-D view (x-y-t for a 2-D tube, the
+three state dimensions for a 3-D one)."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from stt_rl.stl import formula as fm
+
+from .tube import Tube
+
+__all__ = ["plot_tube"]
+
+_COLORS = ["tab:green", "tab:blue", "tab:purple", "tab:olive", "tab:cyan", "tab:brown"]
+
+
+def _regions(spec):
+    if spec is None:
+        return {}
+    regs = dict(getattr(spec, "regions", None) or {})
+    regs.update(spec.formula.regions)
+    return regs
+
+
+def _negated_regions(spec):
+    if spec is None:
+        return set()
+    out = set()
+    for node in fm.subformulas(fm.nnf(spec.formula)):
+        if isinstance(node, fm.Not) and isinstance(node.arg, fm.InRegion):
+            out.add(node.arg.name)
+    return out
+
+
+def _bounds(tube: Tube, t):
+    vals = tube.at_np(t)
+    if tube.shape == "rect":
+        return vals[0], vals[1]
+    C, R = vals
+    return C - R[:, None], C + R[:, None]
+
+
+def _region_interval(reg, v):
+    if isinstance(reg, fm.Box):
+        for n, lo, hi in reg.bounds:
+            if n == v:
+                return lo, hi
+        return None
+    for n, c in reg.center:
+        if n == v:
+            return c - reg.radius, c + reg.radius
+    return None
+
+
+def _box_edges(lo, hi):
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    for i, j in itertools.combinations(range(len(corners)), 2):
+        if np.sum(corners[i] != corners[j]) == 1:
+            yield corners[[i, j]]
+
+
+def plot_tube(tube: Tube, spec=None, path=None, *, n: int = 400, title: str | None = None):
+    """Draw the tube; save to ``path`` if given. Returns the matplotlib Figure."""
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    if spec is not None:
+        from .synthesize import as_spec
+
+        spec = as_spec(spec)
+    T = tube.horizon
+    t = np.linspace(0.0, T, n)
+    lo, hi = _bounds(tube, t)
+    d = tube.dim
+    regs = _regions(spec)
+    neg = _negated_regions(spec)
+    color = {name: ("tab:red" if name in neg else _COLORS[i % len(_COLORS)])
+             for i, name in enumerate(sorted(regs))}
+    fig = plt.figure(figsize=(13, max(3.2 * d, 6.5)))
+    gs = fig.add_gridspec(d, 2, width_ratios=[1.25, 1])
+    for i, v in enumerate(tube.variables):
+        ax = fig.add_subplot(gs[i, 0])
+        for name, reg in regs.items():
+            iv = _region_interval(reg, v)
+            if iv is not None and np.isfinite(iv).all():
+                ax.axhspan(iv[0], iv[1], color=color[name], alpha=0.12, lw=0)
+                ax.text(T * 1.005, 0.5 * (iv[0] + iv[1]), name, fontsize=7, va="center", color=color[name])
+        ax.fill_between(t, lo[:, i], hi[:, i], color="tab:orange", alpha=0.45, lw=0, label="tube")
+        ax.plot(t, 0.5 * (lo[:, i] + hi[:, i]), color="tab:orange", lw=0.8)
+        ax.set_ylabel(v)
+        ax.set_xlim(0, T)
+        ax.grid(alpha=0.3)
+        if i == d - 1:
+            ax.set_xlabel("t (s)")
+    # 2-D view of the first two variables
+    if d >= 2:
+        ax = fig.add_subplot(gs[: max(1, d // 2), 1])
+        v0, v1 = tube.variables[:2]
+        for name, reg in regs.items():
+            a, b = _region_interval(reg, v0), _region_interval(reg, v1)
+            if a is None or b is None:
+                continue
+            if isinstance(reg, fm.Box):
+                ax.add_patch(Rectangle((a[0], b[0]), a[1] - a[0], b[1] - b[0], color=color[name],
+                                       alpha=0.25 if name not in neg else 0.45, lw=0))
+            else:
+                c = dict(reg.center)
+                ax.add_patch(Circle((c[v0], c[v1]), reg.radius, color=color[name], alpha=0.3, lw=0))
+            ax.text(0.5 * (a[0] + a[1]), 0.5 * (b[0] + b[1]), name, ha="center", va="center", fontsize=8)
+        ts = np.linspace(0, T, 120)
+        vals = tube.at_np(ts)
+        cmap = plt.get_cmap("viridis")
+        for k, tk in enumerate(ts):
+            col = cmap(tk / T)
+            if tube.shape == "rect":
+                L, U = vals[0][k], vals[1][k]
+                ax.add_patch(Rectangle((L[0], L[1]), U[0] - L[0], U[1] - L[1], fill=False, ec=col, lw=0.5, alpha=0.7))
+            else:
+                ax.add_patch(Circle((vals[0][k][0], vals[0][k][1]), vals[1][k], fill=False, ec=col, lw=0.5, alpha=0.7))
+        mid = 0.5 * (lo + hi)
+        ax.plot(mid[:, 0], mid[:, 1], "k-", lw=0.8)
+        ax.set_xlabel(v0)
+        ax.set_ylabel(v1)
+        ax.autoscale_view()
+        allx = np.concatenate([lo[:, 0], hi[:, 0]] + [np.array(_region_interval(r, v0)) for r in regs.values()
+                                                      if _region_interval(r, v0) is not None])
+        ally = np.concatenate([lo[:, 1], hi[:, 1]] + [np.array(_region_interval(r, v1)) for r in regs.values()
+                                                      if _region_interval(r, v1) is not None])
+        ax.set_xlim(allx.min() - 0.5, allx.max() + 0.5) if False else ax.set_xlim(allx.min(), allx.max())
+        ax.set_ylim(ally.min(), ally.max())
+        ax.set_aspect("equal" if tube.shape == "ball" else "auto")
+        ax.set_title("tube swept over time (colour = t)", fontsize=9)
+        ax.grid(alpha=0.3)
+        # 3-D view
+        ax3 = fig.add_subplot(gs[max(1, d // 2):, 1], projection="3d")
+        ts = np.linspace(0, T, 60)
+        vals = tube.at_np(ts)
+        if d == 2:
+            for k, tk in enumerate(ts):
+                col = cmap(tk / T)
+                if tube.shape == "ball":
+                    th = np.linspace(0, 2 * np.pi, 40)
+                    ax3.plot(vals[0][k][0] + vals[1][k] * np.cos(th), vals[0][k][1] + vals[1][k] * np.sin(th),
+                             tk, color=col, lw=0.6)
+                else:
+                    L, U = vals[0][k], vals[1][k]
+                    xs = [L[0], U[0], U[0], L[0], L[0]]
+                    ys = [L[1], L[1], U[1], U[1], L[1]]
+                    ax3.plot(xs, ys, tk, color=col, lw=0.6)
+            for name, reg in regs.items():
+                a, b = _region_interval(reg, v0), _region_interval(reg, v1)
+                if a is None or b is None or not isinstance(reg, fm.Box):
+                    continue
+                xs = [a[0], a[1], a[1], a[0], a[0]]
+                ys = [b[0], b[0], b[1], b[1], b[0]]
+                for tk in (0, T):
+                    ax3.plot(xs, ys, tk, color=color[name], lw=1.0)
+                for x_, y_ in zip(xs[:4], ys[:4]):
+                    ax3.plot([x_, x_], [y_, y_], [0, T], color=color[name], lw=0.5, alpha=0.6)
+            ax3.set_xlabel(v0), ax3.set_ylabel(v1), ax3.set_zlabel("t (s)")
+        else:
+            v2 = tube.variables[2]
+            lo3, hi3 = _bounds(tube, ts)
+            for k, tk in enumerate(ts[::3]):
+                kk = 3 * k
+                for e in _box_edges(lo3[kk, :3], hi3[kk, :3]):
+                    ax3.plot(e[:, 0], e[:, 1], e[:, 2], color=cmap(tk / T), lw=0.5, alpha=0.8)
+            for name, reg in regs.items():
+                ivs = [_region_interval(reg, v) for v in tube.variables[:3]]
+                if any(iv is None for iv in ivs) or not isinstance(reg, fm.Box):
+                    continue
+                for e in _box_edges([iv[0] for iv in ivs], [iv[1] for iv in ivs]):
+                    ax3.plot(e[:, 0], e[:, 1], e[:, 2], color=color[name], lw=1.2)
+            ax3.set_xlabel(v0), ax3.set_ylabel(v1), ax3.set_zlabel(v2)
+        ax3.set_title("3-D view", fontsize=9)
+    ttl = title or (f"{tube.shape} tube, {tube.basis.kind} degree {tube.basis.degree} x "
+                    f"{tube.basis.segments}, certified margin {tube.margin:.3g}")
+    if spec is not None:
+        ttl += "\n" + str(spec.formula)
+    fig.suptitle(ttl, fontsize=9)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig
