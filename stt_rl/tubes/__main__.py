@@ -11,7 +11,10 @@ import argparse
 import json
 import sys
 import time
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from pathlib import Path
 
 from .tube import TubeInfeasibleError, TubeTimeoutError, load

@@ -79,7 +79,10 @@ def _region_from_toml(name, d, variables):
 
 def _load_fallback(path) -> _SpecView:
     """Minimal TOML reader used only while stt_rl.stl has no load_spec."""
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
 
     from stt_rl.stl import parse
 
