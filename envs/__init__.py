@@ -60,8 +60,13 @@ def dynamics(name: str, backend: str = "analytic", **overrides) -> DynamicsEnv:
     raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
 
 
-def wrap(env: DynamicsEnv, cfg: EnvConfig):
-    """The standard wrapper stack over a bare env, as `cfg` asks (see envs.wrappers)."""
+def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
+    """The standard wrapper stack over a bare env, as `cfg` asks (see envs.wrappers).
+
+    With num_envs, the env is batched (`wrappers.Vmap`) below the NaN guard and the auto-reset,
+    which then act once per batch (one lax.cond) instead of a select per environment: the fast
+    path for training (about 2x the throughput of vmapping the per-env stack).
+    """
     if cfg.disturbance is not None:
         env = wrappers.Disturbance(env, cfg.disturbance)
     if cfg.tube is not None:
@@ -69,18 +74,21 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig):
     if cfg.time_feature:
         env = wrappers.TimeAugmentation(env)
     env = wrappers.EpisodeLength(env)
+    if num_envs is not None:
+        env = wrappers.Vmap(env, num_envs)
     env = wrappers.NonFiniteGuard(env)
     if cfg.auto_reset:
         env = wrappers.AutoReset(env)
     return env
 
 
-def make(name: str, backend: str = "analytic", **overrides):
+def make(name: str, backend: str = "analytic", *, num_envs: int | None = None, **overrides):
     """`name` in NAMES, `backend` in BACKENDS; `overrides` are fields of the env's config class
     (dt, horizon, initial, substeps, tube, reward_gains, reward_at, disturbance, auto_reset,
-    time_feature, and model parameters). Returns the wrapped brax Env."""
+    time_feature, and model parameters). Returns the wrapped brax Env: one environment, or with
+    num_envs a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions)."""
     cfg = config(name, **overrides)
-    return wrap(dynamics(name, backend, _config=cfg), cfg)
+    return wrap(dynamics(name, backend, _config=cfg), cfg, num_envs)
 
 
 __all__ = [

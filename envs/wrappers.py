@@ -12,6 +12,7 @@ where it resets with one `lax.cond` per batch instead of a select per environmen
 """
 from __future__ import annotations
 
+import functools
 from typing import Any, Mapping, Sequence
 
 import jax
@@ -116,14 +117,16 @@ class TubeReward(Wrapper):
     def tube_reward(self, obs, step):
         """r'(x, t) for the state in obs (physical part first) at time step * dt."""
         t = step.astype(jnp.float32) * np.float32(self.env.dt)
-        # Static slices, not a gather: XLA fuses these into the step.
-        xs = jnp.stack([obs[..., i] for i in self._idx], axis=-1)
+        # Per-component static slices, no stack and no gather: XLA fuses them into the step.
+        xs = [obs[..., i] for i in self._idx]
         if self.tube.shape == "rect":
             lo, hi = self.tube.at(t)
-            return sum_last(self._gains * jnp.minimum(xs - lo, hi - xs))
+            k = self._gains
+            terms = [k[j] * jnp.minimum(x - lo[..., j], hi[..., j] - x) for j, x in enumerate(xs)]
+            return functools.reduce(jnp.add, terms)
         center, radius = self.tube.at(t)
-        dist = jnp.sqrt(sum_last(jnp.square(xs - center)))
-        return self._gains * (radius - dist)
+        sq = [jnp.square(x - center[..., j]) for j, x in enumerate(xs)]
+        return self._gains * (radius - jnp.sqrt(functools.reduce(jnp.add, sq)))
 
     def step(self, state, action):
         new = self.env.step(state, action)
@@ -181,6 +184,13 @@ class NonFiniteGuard(Wrapper):
         # The reward is not part of the test: it is finite whenever the state is (the tube is
         # finite), and testing it makes XLA:CPU re-evaluate the tube in every output's fusion.
         bad = ~jnp.isfinite(sum_last(new.obs))
+        if bad.ndim == 0:
+            return self._undo(bad, state, new)
+        # Batched (under `Vmap`): one reduction, and the repair only when some env needs it, so
+        # the common path does not re-evaluate the step inside every output's select.
+        return jax.lax.cond(jnp.any(bad), lambda n: self._undo(bad, state, n), lambda n: n, new)
+
+    def _undo(self, bad, state, new):
         info = dict(new.info)
         if "truncation" in info:
             info["truncation"] = jnp.where(bad, 0.0, info["truncation"]).astype(info["truncation"].dtype)
@@ -188,7 +198,7 @@ class NonFiniteGuard(Wrapper):
         metrics["nonfinite"] = state.metrics["nonfinite"] + bad.astype(new.reward.dtype)
         return new.replace(
             pipeline_state=_where(bad, state.pipeline_state, new.pipeline_state),
-            obs=jnp.where(bad[..., None], state.obs, new.obs),
+            obs=_where(bad, state.obs, new.obs),
             reward=jnp.where(bad, jnp.asarray(self.nonfinite_reward, new.reward.dtype), new.reward),
             done=jnp.where(bad, jnp.ones_like(new.done), new.done),
             metrics=metrics, info=info)
