@@ -705,8 +705,9 @@ class _Model:
             return P[:, :d], P[:, d:]
         return P[:, :d], P[:, d]
 
-    def diagnose(self, time_limit):
-        """Elastic re-solve: one slack per top-level conjunct; the ones that must give way."""
+    def diagnose(self, time_limit, forbid=()):
+        """Elastic re-solve: one slack per top-level conjunct; the ones that must give way
+        (``forbid``: conjuncts that get no slack, to find the other side of a conflict)."""
         comp = self.comp
         ng = max([c.group for c in comp.cons], default=-1) + 1
         if ng == 0:
@@ -718,6 +719,8 @@ class _Model:
                 A[r, self.nvar + con.group] = 1.0
         lb = np.concatenate([self.lb, np.zeros(ng)])
         ub = np.concatenate([self.ub, np.full(ng, 10 * self.m_hi + 10)])
+        for gi in forbid:
+            ub[self.nvar + gi] = 0.0
         ub[self.im] = lb[self.im]  # margin fixed at its floor
         c = np.concatenate([np.zeros(self.nvar), np.ones(ng)])
         integ = np.concatenate([self.integrality, np.zeros(ng)])
@@ -956,6 +959,10 @@ def _raise_infeasible(model, groups, st, init, time_limit):
             "no tube satisfies the spec with these settings (" + ctx + "); the conflict involves "
             "the minimum width, the initial set or the variable ranges rather than one conjunct"
             + ("" if diag is not None else " (diagnosis timed out)"), [])
+    # the other side of the conflict: forbid slack on the culprits, see who gives way instead
+    other = model.diagnose(time_limit, forbid=[g[0] for g in diag]) or []
+    known = {g[0] for g in diag}
+    diag = diag + [g for g in other if g[0] not in known]
     parts, culprits = [], []
     for gi, slack, s0, e0, labs in diag:
         win = f"[{s0:g}, {e0:g}] s" if math.isfinite(s0) else "its window"
