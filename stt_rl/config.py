@@ -140,7 +140,8 @@ class SACConfig:
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0
-    """Devices of the "data" mesh axis; 0 uses all local devices that divide num_envs and batch_size."""
+    """Devices of the "data" mesh axis; 0: the most of jax.devices() (all hosts after
+    jax.distributed.initialize()) that divides num_envs and batch_size."""
 
 
 @dataclass(frozen=True)

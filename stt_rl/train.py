@@ -190,7 +190,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     t_start = T_START if t_start is None else t_start
     os.makedirs(run_dir, exist_ok=True)
     cfg_path = os.path.join(run_dir, "config.toml")
-    if not resume:
+    lead = jax.process_index() == 0  # multi-host: one process writes the files, all checkpoint
+    if not resume and lead:
         with open(cfg_path, "w") as f:
             f.write(config_mod.dumps(cfg))
     task = build_task(cfg, run_dir)
@@ -210,18 +211,20 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         meta = mgr.meta(step)
         chunk = int(meta["chunk"])
         wall_offset = float(meta.get("wall_time_s") or 0.0)
-        _truncate_metrics(metrics_path, chunk * per_chunk)
+        if lead:
+            _truncate_metrics(metrics_path, chunk * per_chunk)
         print(f"resumed {run_dir} at {chunk * per_chunk:,} env steps", file=sys.stderr)
         last_sat = meta.get("eval_satisfaction")
     else:
         state = trainer.init(jax.random.PRNGKey(cfg.run.seed))
         chunk = 0
-        with open(metrics_path, "w", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writeheader()
+        if lead:
+            with open(metrics_path, "w", newline="") as f:
+                csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writeheader()
         last_sat = None
 
     writer = None
-    if cfg.run.tensorboard:
+    if cfg.run.tensorboard and lead:
         from tensorboardX import SummaryWriter
         writer = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=chunk * per_chunk if resume else None)
 
@@ -260,8 +263,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             last_sat = ev["satisfaction"]
             reached = sat_all >= 1.0
         row["wall_time_s"] = wall()
-        with open(metrics_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
+        if lead:
+            with open(metrics_path, "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
         if writer is not None:
             for k in METRIC_COLUMNS[1:]:
                 v = row.get(k)
@@ -275,7 +279,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                         eval_robustness_mean=row["eval_robustness_mean"],
                         eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
             mgr.save(chunk, state, meta)
-        if cfg.run.progress:
+        if cfg.run.progress and lead:
             done_frac = chunk / total_chunks
             rate = (chunk - chunk_start) * per_chunk / max(time.time() - t_run, 1e-9)
             eta = (total_chunks - chunk) * per_chunk / rate if rate > 0 else math.inf

@@ -90,10 +90,12 @@ class Trainer(NamedTuple):
 
 
 def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
-    devices = jax.local_devices()
+    # jax.devices() spans every process after jax.distributed.initialize(): one global mesh, so
+    # the gradient pmean runs over all hosts. On one host it is the local devices.
+    devices = jax.devices()
     if requested:
         if requested > len(devices):
-            raise ValueError(f"sac.num_devices={requested} but only {len(devices)} local devices")
+            raise ValueError(f"sac.num_devices={requested} but only {len(devices)} devices")
         if num_envs % requested or batch_size % requested:
             raise ValueError(
                 f"sac.num_devices={requested} must divide sac.num_envs={num_envs} and "

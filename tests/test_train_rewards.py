@@ -1,0 +1,68 @@
+"""Reward selection: the tube reward comes from envs; the funnel and sparse baselines."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from stt_rl import config as C
+from stt_rl import reward, stl
+from stt_rl.train import build_task, spec_of
+
+QS = C.load("experiments/quickstart.toml")
+
+
+def _task(kind, tmp_path):
+    cfg = C.apply_overrides(QS, [f"reward.kind={kind}"])
+    return cfg, build_task(cfg, str(tmp_path))
+
+
+def _episode(env, key, steps):
+    s = env.reset(key)
+    rewards, xs = [], [s.obs[:3]]
+    step = jax.jit(env.step)
+    for k in range(steps):
+        s = step(s, jnp.array([0.5, 0.1 * (k % 3 - 1)]))
+        rewards.append(float(s.reward))
+        xs.append(s.obs[:3])
+    return np.asarray(rewards), jnp.stack(xs), s
+
+
+def test_sparse_reward_is_the_spec_robustness_at_the_end(tmp_path):
+    cfg, task = _task("sparse", tmp_path)
+    T = task.env.num_steps
+    r, xs, s = _episode(task.env, jax.random.PRNGKey(0), T)
+    assert np.all(r[:-1] == 0.0)
+    rob = stl.robustness(task.spec.formula, xs, task.env.dt, variables=task.spec.variables)
+    np.testing.assert_allclose(r[-1], float(rob), rtol=1e-5, atol=1e-6)
+    assert float(s.info["truncation"]) == 1.0
+
+
+def test_funnel_reward(tmp_path):
+    cfg, task = _task("funnel", tmp_path)
+    r, xs, _ = _episode(task.env, jax.random.PRNGKey(1), 10)
+    rc = cfg.reward
+    t = np.arange(1, 11) * task.env.dt
+    rho = np.asarray([float(reward.instant_robustness(task.spec.formula, xs[k + 1], t[k],
+                                                      task.spec.variables)) for k in range(10)])
+    ref = np.minimum(rho, max(rc.funnel_gamma0, rc.funnel_gamma_inf)) - np.asarray(
+        reward.gamma_lower(t, rc.funnel_gamma0, rc.funnel_gamma_inf, rc.funnel_rate))
+    np.testing.assert_allclose(r, ref, rtol=1e-5, atol=1e-5)
+
+
+def test_instant_robustness_gates_windows():
+    x = stl.var("x")
+    phi = stl.G(0, 1, x >= 1.0) & stl.F(2, 3, x <= 0.0)
+    f = lambda v, t: float(reward.instant_robustness(phi, jnp.array([v]), t, ("x",)))
+    assert f(3.0, 0.5) == pytest.approx(2.0)      # only G[0,1] active
+    assert f(3.0, 2.5) == pytest.approx(-3.0)     # only F[2,3] active
+    assert f(3.0, 1.5) >= 1e5                      # nothing active
+
+
+def test_tube_reward_kwargs_and_unknown_kind(tmp_path):
+    spec = spec_of(QS)
+    kw = reward.env_overrides(dataclasses.replace(QS.reward, gains=(2.0,)), "TUBE")
+    assert kw == {"tube": "TUBE", "reward_gains": 2.0}
+    with pytest.raises(ValueError, match="reward.kind"):
+        reward.env_overrides(dataclasses.replace(QS.reward, kind="dense"), None)
