@@ -70,7 +70,7 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
     if cfg.disturbance is not None:
         env = wrappers.Disturbance(env, cfg.disturbance)
     if cfg.tube is not None:
-        env = wrappers.TubeReward(env, cfg.tube, cfg.reward_gains, cfg.reward_at)
+        env = wrappers.TubeReward(env, cfg.tube, cfg.reward_gains, cfg.reward_at, cfg.tube_evaluate)
     if cfg.time_feature:
         env = wrappers.TimeAugmentation(env)
     env = wrappers.EpisodeLength(env)

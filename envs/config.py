@@ -27,6 +27,7 @@ class EnvConfig:
     reward_gains: k per tube dimension (rect; a scalar is broadcast) or the scalar k (ball).
     reward_at: "next" scores the post-step state x_{t+1} at time t+1 (default); "current" scores the
       pre-step state x_t at time t, literally Alg. 1 line 9 of the paper.
+    tube_evaluate: "table" (tube.at(k dt) tabulated once, looked up per step) or "direct".
     disturbance: None, or the bound b (scalar, per-variable sequence or {variable: b}) of the additive
       disturbance w ~ U[-b, b] added to the post-step state; seeded by the episode's rng.
     auto_reset: reset to a fresh random initial state when an episode ends.
@@ -40,6 +41,7 @@ class EnvConfig:
     tube: Any = None
     reward_gains: Any = 1.0
     reward_at: str = "next"
+    tube_evaluate: str = "table"
     disturbance: Any = None
     auto_reset: bool = True
     time_feature: bool = True

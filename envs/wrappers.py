@@ -88,10 +88,17 @@ class TubeReward(Wrapper):
     `tube.variables` are matched by name to `env.state_names`. at="next" scores the post-step state
     x_{t+1} at t+1 (so the last state x_T is scored and the reward depends on the action);
     at="current" scores x_t at t, as Alg. 1 line 9 of the paper (the reward ignores the action).
+    evaluate="table" (default) tabulates tube.at(k dt) for k = 0..num_steps at construction and
+    looks the step's row up; "direct" calls tube.at(t) inside the step (any t, costlier for
+    B-spline/Bernstein tubes). Both give tube.at's values at the step's time.
     """
 
-    def __init__(self, env: Env, tube: Any, gains: Any = 1.0, at: str = "next"):
+    def __init__(self, env: Env, tube: Any, gains: Any = 1.0, at: str = "next",
+                 evaluate: str = "table"):
         super().__init__(env)
+        if evaluate not in ("table", "direct"):
+            raise ValueError(f"TubeReward evaluate= must be 'table' or 'direct', got {evaluate!r}")
+        self.evaluate = evaluate
         if at not in ("next", "current"):
             raise ValueError(f"TubeReward at= must be 'next' or 'current', got {at!r}")
         shape = getattr(tube, "shape", None)
@@ -113,18 +120,28 @@ class TubeReward(Wrapper):
                 raise ValueError(f"a ball tube takes one scalar gain k, got {gains!r}")
             self._gains = np.float32(g.reshape(()))
         self._d = d
+        if evaluate == "table":
+            # The reward only ever reads the tube at t = k dt, k = 0..num_steps: tabulate those once
+            # (exactly tube.at(k dt)), so a step costs one small lookup whatever the tube's basis.
+            steps = np.arange(int(env.num_steps) + 1, dtype=np.float32) * np.float32(env.dt)
+            a, b = tube.at(jnp.asarray(steps))
+            self._table = (np.asarray(a, np.float32), np.asarray(b, np.float32))
 
     def tube_reward(self, obs, step):
         """r'(x, t) for the state in obs (physical part first) at time step * dt."""
-        t = step.astype(jnp.float32) * np.float32(self.env.dt)
+        if self.evaluate == "table":
+            k = jnp.clip(step, 0, self._table[0].shape[0] - 1)
+            a, b = jnp.asarray(self._table[0])[k], jnp.asarray(self._table[1])[k]
+        else:
+            a, b = self.tube.at(step.astype(jnp.float32) * np.float32(self.env.dt))
         # Per-component static slices, no stack and no gather: XLA fuses them into the step.
         xs = [obs[..., i] for i in self._idx]
         if self.tube.shape == "rect":
-            lo, hi = self.tube.at(t)
+            lo, hi = a, b
             k = self._gains
             terms = [k[j] * jnp.minimum(x - lo[..., j], hi[..., j] - x) for j, x in enumerate(xs)]
             return functools.reduce(jnp.add, terms)
-        center, radius = self.tube.at(t)
+        center, radius = a, b
         sq = [jnp.square(x - center[..., j]) for j, x in enumerate(xs)]
         return self._gains * (radius - jnp.sqrt(functools.reduce(jnp.add, sq)))
 
