@@ -1,0 +1,198 @@
+"""Time to satisfaction: wall-clock from the training command's start to its first evaluation
+that satisfies the spec on every rollout (issue 6 item 2), median over seeds and their spread.
+
+    python benchmarks/time_to_satisfaction.py                         # the case-study configs, seeds 0,1,2
+    python benchmarks/time_to_satisfaction.py --configs experiments/spacecraft.toml --seeds 0,1,2,3,4
+    python benchmarks/time_to_satisfaction.py --quick                 # tiny quickstart run, one seed (smoke)
+
+Each run is its own process, exactly what a user types:
+``python -m stt_rl.train CONFIG run.stop_at_satisfaction=true run.seed=S run.out_dir=... [overrides]``
+(with ``--no-eval``: the final evaluation comes after the measured moment). The time is the
+``wall_time_s`` of the first row of the run's ``metrics.csv`` with ``eval_satisfaction == 1.0``:
+the trainer's clock, which starts when ``stt_rl.train`` is imported, before jax is, so it includes
+the imports, the tube synthesis, every JIT compilation and every evaluation. ``process_wall_s`` is
+the whole process as seen from here (interpreter start to exit). A seed that never gets there
+within the config's ``run.total_steps`` counts as infinite (null in the JSON) in the median.
+
+Default configs: experiments/{turtlebot,cartpole,spacecraft}.toml, those that exist (else the
+quickstart). Writes benchmarks/results/time_to_satisfaction[_quick].json (or --out).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import platform
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Sequence
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+CASES = ("turtlebot", "cartpole", "spacecraft")
+QUICKSTART = ROOT / "experiments" / "quickstart.toml"
+# --quick: a run that exercises the whole path (synthesis, JIT, training, evaluation) in ~15 s;
+# it is not expected to reach satisfaction.
+QUICK_OVERRIDES = (
+    "run.total_steps=4096", "run.eval_every=2048", "run.eval_episodes=16", "run.final_eval_episodes=16",
+    "sac.num_envs=16", "sac.learning_starts=512", "sac.buffer_size=10000",
+    "run.tensorboard=false", "run.figures=false",
+)
+
+
+def default_configs() -> list[str]:
+    found = [str(ROOT / "experiments" / f"{c}.toml") for c in CASES if (ROOT / "experiments" / f"{c}.toml").is_file()]
+    return found or [str(QUICKSTART)]
+
+
+def first_satisfaction(metrics_csv: Path) -> dict:
+    """The first metrics row with eval_satisfaction == 1 (its wall_time_s and env_steps), the last
+    evaluation's satisfaction, and how many evaluations there were."""
+    out = {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
+           "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None}
+    if not metrics_csv.is_file():
+        return out
+    with open(metrics_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("wall_time_s"):
+                out["last_wall_time_s"] = float(row["wall_time_s"])
+            s = row.get("eval_satisfaction")
+            if not s:
+                continue
+            out["evaluations"] += 1
+            out["last_eval_satisfaction"] = float(s)
+            if float(s) >= 1.0 and not out["reached"]:
+                out.update(reached=True, time_to_satisfaction_s=float(row["wall_time_s"]),
+                           env_steps_at_satisfaction=int(float(row["env_steps"])))
+    return out
+
+
+def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *, timeout: float | None,
+             final_eval: bool) -> dict:
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    cmd = [sys.executable, "-m", "stt_rl.train", config, "run.stop_at_satisfaction=true", f"run.seed={seed}",
+           f"run.out_dir={run_dir}", *overrides]
+    if not final_eval:
+        cmd.append("--no-eval")
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    log_path = run_dir.parent / f"{run_dir.name}.log"
+    t0 = time.time()
+    with open(log_path, "w") as log:
+        try:
+            rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=str(ROOT), timeout=timeout).returncode
+        except subprocess.TimeoutExpired:
+            rc = "timeout"
+    wall = time.time() - t0
+    rec = {"seed": seed, "command": " ".join(shlex.quote(c) for c in cmd), "returncode": rc,
+           "process_wall_s": wall, **first_satisfaction(run_dir / "metrics.csv")}
+    if rc != 0:
+        rec["log_tail"] = log_path.read_text()[-3000:]
+    return rec
+
+
+def _median(xs):
+    xs = sorted(xs)
+    n = len(xs)
+    if n == 0:
+        return None
+    m = xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
+    return None if not math.isfinite(m) else m
+
+
+def summarize_config(runs: list[dict]) -> dict:
+    times = [r["time_to_satisfaction_s"] if r["reached"] else math.inf for r in runs]
+    finite = [t for t in times if math.isfinite(t)]
+    return {
+        "seeds": len(runs), "reached": len(finite),
+        "median_s": _median(times),
+        "min_s": min(finite) if finite else None,
+        "max_s": max(times) if finite and len(finite) == len(times) else (None if not finite else math.inf),
+        "spread_s": (max(finite) - min(finite)) if finite and len(finite) == len(times) else None,
+        "times_s": [None if not math.isfinite(t) else t for t in times],
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--quick", action="store_true", help="quickstart config, tiny overrides, one seed (smoke)")
+    p.add_argument("--configs", default="", help="comma list of experiment configs (default: the case studies)")
+    p.add_argument("--seeds", default="", help="comma list of seeds (default 0,1,2; --quick: 0)")
+    p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra config override for every run (repeatable)")
+    p.add_argument("--runs-dir", default="", help="keep the run directories here (default: a temporary folder)")
+    p.add_argument("--timeout", type=float, default=None, help="seconds per run")
+    p.add_argument("--final-eval", action="store_true", help="let each run do its final evaluation too")
+    p.add_argument("--out", default=None, help="results JSON")
+    a = p.parse_args(argv)
+    configs = [c for c in a.configs.split(",") if c] or ([str(QUICKSTART)] if a.quick else default_configs())
+    seeds = [int(s) for s in a.seeds.split(",") if s] or ([0] if a.quick else [0, 1, 2])
+    overrides = (list(QUICK_OVERRIDES) if a.quick else []) + list(a.override)
+    for c in configs:
+        if not Path(c).is_file():
+            p.error(f"no such config {c}")
+    tmp = None
+    runs_dir = Path(a.runs_dir) if a.runs_dir else Path(tmp := tempfile.mkdtemp(prefix="tts_"))
+    rows = []
+    try:
+        for c in configs:
+            stem = Path(c).stem
+            runs = []
+            for s in seeds:
+                rec = run_seed(c, s, runs_dir / f"{stem}_seed{s}", overrides, timeout=a.timeout,
+                               final_eval=a.final_eval)
+                t = rec["time_to_satisfaction_s"]
+                print(f"{stem} seed {s}: " + (f"100% at {t:.1f} s ({rec['env_steps_at_satisfaction']:,} env steps)"
+                                              if rec["reached"] else
+                                              f"not reached (last eval {rec['last_eval_satisfaction']}, "
+                                              f"rc {rec['returncode']})") + f"; process {rec['process_wall_s']:.1f} s",
+                      file=sys.stderr, flush=True)
+                runs.append(rec)
+            rows.append({"config": os.path.relpath(c, ROOT), "name": stem, **summarize_config(runs), "runs": runs})
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        import jax
+        jax_v, device = jax.__version__, f"{len(jax.devices())} x {jax.devices()[0].device_kind}"
+    except Exception:  # pragma: no cover
+        jax_v, device = None, None
+    result = {
+        "benchmark": "time_to_satisfaction", "quick": a.quick, "seeds": seeds, "overrides": overrides,
+        "machine": {"host": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
+                    "loadavg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        "jax": jax_v, "device": device, "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "summary": {r["name"]: (f"{r['median_s']:.1f} s" if r["median_s"] is not None else "not reached")
+                    + f" ({r['reached']}/{r['seeds']} seeds)" for r in rows},
+        "configs": rows,
+    }
+    print(f"{'config':28s} {'seeds':>5s} {'reached':>7s} {'median s':>9s} {'min s':>7s} {'max s':>7s}")
+    for r in rows:
+        f = lambda v: "-" if v is None else ("inf" if v == math.inf else f"{v:.1f}")
+        print(f"{r['name']:28s} {r['seeds']:5d} {r['reached']:7d} {f(r['median_s']):>9s} {f(r['min_s']):>7s} "
+              f"{f(r['max_s']):>7s}")
+    out = Path(a.out) if a.out else HERE / "results" / f"time_to_satisfaction{'_quick' if a.quick else ''}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        return None if isinstance(x, float) and not math.isfinite(x) else x
+
+    out.write_text(json.dumps(clean(result), indent=1) + "\n")
+    print(f"wrote {out}", file=sys.stderr)
+    return clean(result)
+
+
+if __name__ == "__main__":
+    main()
