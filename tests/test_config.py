@@ -95,4 +95,4 @@ def test_subkey_of_non_table_is_an_error():
 
 def test_quickstart_config_loads():
     cfg = C.load("experiments/quickstart.toml")
-    assert cfg.spec.formula and cfg.run.stop_at_satisfaction
+    assert cfg.spec.formula and cfg.run.total_steps > 0 and cfg.tube.shape == "ball"
