@@ -14,6 +14,9 @@ with the error: neither stops the suite. The suite writes ``suite[_quick].json``
 the machine, the package versions and the device) and ``suite[_quick].md`` (one table: status,
 time and the headline numbers of each).
 
+The head-to-head with Stable-Baselines3 (sb3_head_to_head) runs only when named:
+``python -m benchmarks --only sb3_head_to_head`` (it needs torch, stable-baselines3, gymnasium).
+
 Per-benchmark extra arguments: ``--args NAME="--flag value"`` (repeatable). In quick mode
 sac_throughput gets ``--skip-brax`` (brax's trainer needs its own virtual environment).
 """
@@ -42,11 +45,13 @@ if str(ROOT) not in sys.path:  # python benchmarks/run_all.py
 
 # The suite, in order (issue 7): cheap and independent first, training last.
 BENCHMARKS = ("stl_robustness", "tube_synthesis", "env_throughput", "sac_throughput", "time_to_satisfaction")
+# Run only when named in --only: it needs the [h2h] extra (torch, stable-baselines3, gymnasium).
+OPTIONAL = ("sb3_head_to_head",)
 QUICK_EXTRA = {"sac_throughput": ["--skip-brax"]}
 
 
 def available() -> dict[str, bool]:
-    return {name: (HERE / f"{name}.py").is_file() for name in BENCHMARKS}
+    return {name: (HERE / f"{name}.py").is_file() for name in BENCHMARKS + OPTIONAL}
 
 
 def machine_info() -> dict:
@@ -164,6 +169,14 @@ def run_one(name: str, *, quick: bool, results_dir: Path, extra: Sequence[str] =
                    traceback=traceback.format_exc()[-4000:])
         return rec
     rec["wall_s"] = time.time() - t0
+    # What it wrote: the --out we gave, or (a benchmark may rename it, e.g. add _quick) whatever
+    # <name>*.json appeared in the results folder during the run.
+    written = sorted((f for f in results_dir.glob(f"{name}*.json") if f.stat().st_mtime >= t0 - 1),
+                     key=lambda f: f.stat().st_mtime)
+    rec["written"] = [str(f) for f in written]
+    if out is not None and not out.is_file():
+        out = written[-1] if written else None
+        rec["out"] = str(out) if out else None
     if not isinstance(result, dict) and out is not None and out.is_file():
         try:
             result = json.loads(out.read_text())
@@ -302,16 +315,16 @@ def main(argv: Sequence[str] | None = None) -> dict:
         return {"benchmarks": have}
     only = [s for s in a.only.split(",") if s]
     skip = [s for s in a.skip.split(",") if s]
-    unknown = sorted(set(only + skip) - set(BENCHMARKS))
+    unknown = sorted(set(only + skip) - set(BENCHMARKS + OPTIONAL))
     if unknown:
         p.error(f"unknown benchmark(s) {unknown}; the suite has {', '.join(BENCHMARKS)}")
     extra: dict[str, list[str]] = {}
     for s in a.args:
         name, _, rest = s.partition("=")
-        if name not in BENCHMARKS:
+        if name not in BENCHMARKS + OPTIONAL:
             p.error(f"--args {s!r}: unknown benchmark {name!r}")
         extra.setdefault(name, []).extend(shlex.split(rest))
-    names = [n for n in BENCHMARKS if (not only or n in only) and n not in skip]
+    names = [n for n in BENCHMARKS + OPTIONAL if (n in only if (only or n in OPTIONAL) else True) and n not in skip]
     results_dir = Path(a.results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
