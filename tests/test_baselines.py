@@ -113,3 +113,11 @@ def test_cli_writes_report(tmp_path, phi3):
     data = json.loads(out.read_text())
     assert data["satisfaction"] == rep["satisfaction"] == 1.0
     assert data["env"] == "spacecraft" and data["u_limit"] == 700.0
+
+
+def test_cli_reads_experiment_config(tmp_path):
+    cfg = os.path.join(ROOT, "experiments", "baselines", "analytic_spacecraft.toml")
+    if not (os.path.exists(cfg) and os.path.exists(TUBE3)):
+        pytest.skip("no analytic baseline config or phi3 tube")
+    rep = A.main([cfg, "--episodes", "4", "--out", str(tmp_path / "r.json")])
+    assert rep["env"] == "spacecraft" and rep["satisfaction"] == 1.0

@@ -488,7 +488,8 @@ def main(argv=None) -> dict:
           f"{', saturated' if a.saturate else ', unclipped'}): satisfaction {100 * rep['satisfaction']:.1f}%, "
           f"robustness mean {rep['robustness_mean']:.4g} (min {rep['robustness_min']:.4g}), "
           f"always in tube {100 * rep['always_in_tube']:.1f}%, peak ||u|| {rep['u_peak_max']:.4g} "
-          f"(median {rep['u_peak_median']:.4g}) vs limit {rep['u_limit']:g}, guard hits {rep['guard_hits_total']}")
+          f"(median {rep['u_peak_median']:.4g}; after t = 1 s {rep['u_peak_late_max']:.4g}) vs limit {rep['u_limit']:g}, "
+          f"guard hits {rep['guard_hits_total']}")
     return rep
 
 
