@@ -26,6 +26,8 @@ import tempfile
 import textwrap
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 SETTINGS = dict(num_envs=128, batch_size=256, updates_per_step=16, hidden_sizes=(256, 256))
 DEFAULT_VENV = os.path.join(os.path.expanduser("~"), ".cache", "stt_rl", "venv-brax")
@@ -101,7 +103,7 @@ def ensure_brax_venv(path: str) -> str:
 def run_brax(venv: str, quick: bool) -> dict:
     py = ensure_brax_venv(venv)
     per_step = SETTINGS["num_envs"]
-    chunks = 3 if quick else 6
+    chunks = 4 if quick else 9
     steps_per_eval = per_step * (20 if quick else 100)
     cfg = dict(SETTINGS, num_timesteps=steps_per_eval * chunks, min_replay_size=1024,
                max_replay_size=1_000_000, num_evals=chunks + 1)
@@ -116,11 +118,12 @@ def run_brax(venv: str, quick: bool) -> dict:
         raise RuntimeError("brax SAC failed:\n" + r.stderr[-4000:])
     res = json.loads(line[-1][len("BRAX_RESULT "):])
     sps = res["sps"][1:] or res["sps"]  # the first report includes compilation
-    steps_per_s = sum(sps) / len(sps)
+    med, best = float(np.median(sps)), float(np.max(sps))
+    per = SETTINGS["updates_per_step"] / SETTINGS["num_envs"]
     return {
         "trainer": "brax.training.agents.sac", "env": "analytic unicycle (script)", "jax": res["jax"],
-        "env_steps_per_s": steps_per_s,
-        "updates_per_s": steps_per_s / SETTINGS["num_envs"] * SETTINGS["updates_per_step"],
+        "env_steps_per_s": med, "env_steps_per_s_best": best,
+        "updates_per_s": med * per, "updates_per_s_best": best * per,
         "sps_reports": res["sps"], "wall_s": res["wall_s"],
     }
 
@@ -141,23 +144,26 @@ def run_ours(env_name: str, quick: bool) -> dict:
         env = Unicycle()
     cfg = SACConfig(**SETTINGS, learning_starts=SETTINGS["batch_size"], buffer_size=1_000_000)
     K = 20 if quick else 50
-    reps = 2 if quick else 5
+    reps = 3 if quick else 8
     tr = make_train(cfg, env, chunk_iterations=K)
     state = tr.init(jax.random.PRNGKey(0))
     t0 = time.perf_counter()
     state, m = tr.train_chunk(state)
     jax.block_until_ready(m)
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    rates = []
     for _ in range(reps):
+        t0 = time.perf_counter()
         state, m = tr.train_chunk(state)
-    jax.block_until_ready(m)
-    dt = time.perf_counter() - t0
-    steps = reps * K * cfg.num_envs
+        jax.block_until_ready(m)
+        rates.append(K * cfg.num_envs / (time.perf_counter() - t0))
+    med, best = float(np.median(rates)), float(np.max(rates))
     return {
         "trainer": "stt_rl.sac", "env": f"{env_name} (analytic)", "jax": jax.__version__,
-        "env_steps_per_s": steps / dt, "updates_per_s": reps * K * cfg.updates_per_step / dt,
-        "first_chunk_s_incl_compile": first, "timed_chunks": reps, "chunk_iterations": K,
+        "env_steps_per_s": med, "env_steps_per_s_best": best,
+        "updates_per_s": med / cfg.num_envs * cfg.updates_per_step,
+        "updates_per_s_best": best / cfg.num_envs * cfg.updates_per_step,
+        "chunk_rates": rates, "first_chunk_s_incl_compile": first, "chunk_iterations": K,
         "devices": len(tr.mesh.devices.ravel()), "device_kind": jax.devices()[0].device_kind,
     }
 
@@ -184,14 +190,18 @@ def main(argv=None) -> dict:
         except Exception as e:
             print(f"brax run failed: {e}", file=sys.stderr)
     brax = [r for r in results["runs"] if r["trainer"].startswith("brax")]
-    print(f"{'trainer':<28}{'env':<30}{'env steps/s':>12}{'updates/s':>11}")
+    print("median (best) over timed chunks / brax's eval periods; compile excluded")
+    print(f"{'trainer':<28}{'env':<30}{'env steps/s':>20}{'updates/s':>16}")
     for r in results["runs"]:
-        print(f"{r['trainer']:<28}{r['env']:<30}{r['env_steps_per_s']:>12,.0f}{r['updates_per_s']:>11,.0f}")
+        print(f"{r['trainer']:<28}{r['env']:<30}{r['env_steps_per_s']:>11,.0f} ({r['env_steps_per_s_best']:>6,.0f})"
+              f"{r['updates_per_s']:>8,.0f} ({r['updates_per_s_best']:>5,.0f})")
     if brax:
         for r in results["runs"]:
             if r is not brax[0]:
                 r["speedup_vs_brax"] = r["env_steps_per_s"] / brax[0]["env_steps_per_s"]
-                print(f"  {r['env']}: {r['speedup_vs_brax']:.2f}x brax's env steps/s")
+                r["speedup_vs_brax_best"] = r["env_steps_per_s_best"] / brax[0]["env_steps_per_s_best"]
+                print(f"  {r['env']}: {r['speedup_vs_brax']:.2f}x brax's env steps/s (best: "
+                      f"{r['speedup_vs_brax_best']:.2f}x)")
     out = a.out or os.path.join(HERE, "results", "sac_throughput_quick.json" if a.quick else "sac_throughput.json")
     os.makedirs(os.path.dirname(out), exist_ok=True)
     with open(out, "w") as f:
