@@ -160,3 +160,20 @@ def test_num_seeds_vmaps(env):
     assert m["critic_loss"].shape == (2,)
     assert not np.allclose(np.asarray(m["critic_loss"][0]), np.asarray(m["critic_loss"][1]))
     assert state.buffer.data.shape[0] == 2
+
+
+def test_soft_target_bootstraps_unless_terminal(trained):
+    from stt_rl.sac import losses
+
+    tr, state, _ = trained
+    ap = tr.seed_params(state)
+    cp = jax.tree.map(lambda x: x[0], state.target_critic_params)
+    nobs = jnp.array([[0.3, 1.0], [0.3, 1.0]])  # t = t_f: a truncated step
+    eps = jnp.zeros((2, 1))
+    y = losses.soft_target(tr.actor, tr.critic, ap, cp, nobs, jnp.array([0.5, 0.5]),
+                           jnp.array([1.0, 0.0]), eps, 0.1, 0.99)
+    assert float(y[1]) == pytest.approx(0.5)          # terminal: no bootstrap
+    mean, log_std = tr.actor.apply(ap, nobs)
+    a, logp = squashed_sample(mean, log_std, eps)
+    v = jnp.min(tr.critic.apply(cp, nobs, a), axis=0) - 0.1 * logp
+    assert float(y[0]) == pytest.approx(0.5 + 0.99 * float(v[0]), rel=1e-5)

@@ -38,6 +38,7 @@ from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from . import buffer as rb
+from . import losses
 from .networks import Actor, TwinCritic, squashed_sample
 
 AXIS = "data"
@@ -224,34 +225,22 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
         f, nf = features(obs), features(nobs)
         alpha = jnp.exp(log_alpha)
 
-        mean_n, ls_n = actor.apply(ap, nf)
-        a_n, logp_n = squashed_sample(mean_n, ls_n, eps_next)
-        q_next = jnp.min(critic.apply(tp, nf, a_n), axis=0) - alpha * logp_n
-        y = lax.stop_gradient(rew + cfg.gamma * disc * q_next)
+        y = losses.soft_target(actor, critic, ap, tp, nf, rew, disc, eps_next, alpha, cfg.gamma)
 
-        def critic_loss(p):
-            q = critic.apply(p, f, act)
-            return 0.5 * jnp.sum(jnp.mean((q - y) ** 2, axis=-1)), jnp.mean(q)
-
-        (c_loss, q_mean), c_grad = jax.value_and_grad(critic_loss, has_aux=True)(cp)
+        (c_loss, q_mean), c_grad = jax.value_and_grad(
+            lambda p: losses.critic_loss(critic, p, f, act, y), has_aux=True)(cp)
         c_grad = lax.pmean(c_grad, AXIS)
         c_upd, c_opt = critic_tx.update(c_grad, c_opt, cp)
         cp = optax.apply_updates(cp, c_upd)
 
-        def actor_loss(p):
-            mean, ls = actor.apply(p, f)
-            a_pi, logp = squashed_sample(mean, ls, eps_pi)
-            q = jnp.min(critic.apply(cp, f, a_pi), axis=0)
-            return jnp.mean(alpha * logp - q), logp
-
-        (a_loss, logp), a_grad = jax.value_and_grad(actor_loss, has_aux=True)(ap)
+        (a_loss, logp), a_grad = jax.value_and_grad(
+            lambda p: losses.actor_loss(actor, critic, p, cp, f, eps_pi, alpha), has_aux=True)(ap)
         a_grad = lax.pmean(a_grad, AXIS)
         a_upd, a_opt = actor_tx.update(a_grad, a_opt, ap)
         ap = optax.apply_updates(ap, a_upd)
 
-        # d/d log_alpha of -log_alpha * mean(logp + H_target)
-        entropy_gap = jnp.mean(lax.stop_gradient(logp)) + target_entropy
-        al_grad = lax.pmean(-entropy_gap, AXIS)
+        al_loss, al_grad = jax.value_and_grad(losses.alpha_loss)(log_alpha, logp, target_entropy)
+        al_grad = lax.pmean(al_grad, AXIS)
         al_upd, al_opt = alpha_tx.update(al_grad, al_opt, log_alpha)
         log_alpha = optax.apply_updates(log_alpha, al_upd)
 
@@ -259,7 +248,7 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
         metrics = dict(
             critic_loss=c_loss,
             actor_loss=a_loss,
-            alpha_loss=-log_alpha * entropy_gap,
+            alpha_loss=al_loss,
             alpha=alpha,
             q_mean=q_mean,
             entropy=-jnp.mean(logp),
