@@ -307,7 +307,16 @@ def main(argv=None) -> int:
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. sac.num_envs=4096")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation and figures")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first (multi-host: run the same command on "
+                        "every host; on SLURM/Open MPI/TPU the cluster is auto-detected)")
+    p.add_argument("--coordinator", default=None, help="with --distributed: host:port of process 0")
+    p.add_argument("--num-processes", type=int, default=None, help="with --distributed")
+    p.add_argument("--process-id", type=int, default=None, help="with --distributed")
     a = p.parse_args(argv)
+    if a.distributed:
+        jax.distributed.initialize(coordinator_address=a.coordinator, num_processes=a.num_processes,
+                                   process_id=a.process_id)
     try:
         if a.resume:
             extra = ([a.config] if a.config else []) + a.overrides
@@ -327,7 +336,7 @@ def main(argv=None) -> int:
         print(f"config error: {e}", file=sys.stderr)
         return 2
     result = train(cfg, run_dir, resume=bool(a.resume))
-    if not a.no_eval:
+    if not a.no_eval and jax.process_index() == 0:
         from stt_rl.evaluate import evaluate_run
         s = evaluate_run(run_dir, figures=cfg.run.figures)
         try:
