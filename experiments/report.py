@@ -127,6 +127,7 @@ def analytic_row(path) -> dict:
         robustness_mean=a["robustness_mean"], robustness_min=a["robustness_min"],
         input_ratio_max=a["input_ratio_max"], input_limit_kept=a["input_limit_kept"],
         tube_fraction_mean=a.get("tube_fraction_mean"), episodes=a["episodes"], u_peak_max=a["u_peak_max"],
+        u_peak_late_max=a.get("u_peak_late_max"), input_ratio_late_max=a.get("u_peak_late_max", math.nan) / a["u_limit"],
         u_limit=a["u_limit"], no_training=True,
     )
 
@@ -292,8 +293,10 @@ def spacecraft_figure(run_dir, out_dir=FIG_DIR, max_rollouts=40, analytic=True):
         for k in range(len(ua)):
             ax.plot(ta, ua[k], color="tab:orange", lw=0.6, alpha=0.5,
                     label="analytic STT controller (k=100)" if k == 0 else None)
-        title += (f"; analytic peak {rep['u_peak_max']:.0f} N m (max over its {rep['control_dt']:g} s holds; "
-                  f"the curve shows the input at the 0.1 s samples), satisfaction {100 * rep['satisfaction']:.0f}%")
+        title += (f"\nanalytic STT: peak {rep['u_peak_max']:.4g} N m ({rep['u_peak_late_max']:.4g} after t = 1 s), "
+                  f"max over its {rep['control_dt']:g} s holds (curves: the input at the 0.1 s samples); "
+                  f"satisfaction {100 * rep['satisfaction']:.0f}%")
+        ax.set_yscale("log")
     ax.axhline(limit, color="k", ls="--", lw=1.2, label=f"limit {limit:g} N m")
     ax.set(xlabel="t (s)", ylabel="||u(t)||_2 (N m)", title=title)
     ax.title.set_fontsize(8)
