@@ -152,6 +152,7 @@ def aggregate(rows):
             time_to_satisfaction_s=_stat([r.get("time_to_satisfaction_s") for r in rs]),
             satisfaction=_stat(sats), robustness_mean=_stat([r.get("robustness_mean") for r in rs]),
             input_ratio_max=_stat([r.get("input_ratio_max") for r in rs]),
+            input_ratio_late_max=_stat([r.get("input_ratio_late_max") for r in rs]),
             wall_time_s=_stat([r.get("wall_time_s") for r in rs]),
             no_training=any(r.get("no_training") for r in rs),
         ))
@@ -184,7 +185,9 @@ def markdown(groups, machine: str = "") -> str:
                 t += f" ({g['reached']}/{g['n']} seeds reached)"
         lines.append(f"| {g['case']} | {g['variant']} | {g['n']} | {t} | "
                      f"{_fmt_stat(g['satisfaction'], '{:.1f}', 100)} | "
-                     f"{_fmt_stat(g['robustness_mean'], '{:.3g}')} | {_fmt_stat(g['input_ratio_max'], '{:.3f}')} |")
+                     f"{_fmt_stat(g['robustness_mean'], '{:.3g}')} | {_fmt_stat(g['input_ratio_max'], '{:.3g}')}"
+                     + (f" ({_fmt_stat(g['input_ratio_late_max'], '{:.3g}')} after t = 1 s)"
+                        if g.get("input_ratio_late_max") else "") + " |")
     return "\n".join(lines) + "\n"
 
 
