@@ -37,8 +37,8 @@ RES_DIR = os.path.join(HERE, "results")
 
 # Default disturbance bounds (per step, added to the post-step state; units of the state).
 DEFAULT_BOUNDS = {
-    "turtlebot": [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5],          # m (and rad for theta) per step
-    "spacecraft": [0.0, 0.005, 0.01, 0.02, 0.03, 0.05, 0.08],     # rad/s per step
+    "turtlebot": [0.0, 0.02, 0.05, 0.1, 0.2, 0.4],                # m (and rad for theta) per step
+    "spacecraft": [0.0, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05],    # rad/s per step
     "cartpole": [0.0, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
 }
 
@@ -101,6 +101,13 @@ def run_row(run_dir) -> dict:
     rows = _read_metrics(run_dir)
     t_sat, steps_sat = time_to_satisfaction(run_dir)
     last = rows[-1] if rows else {}
+    evals = [r for r in rows if not math.isnan(_f(r.get("eval_satisfaction")))]
+    if not ev and evals:  # a run cut before its final evaluation: its last in-training evaluation
+        e = evals[-1]
+        ev = dict(satisfaction=_f(e["eval_satisfaction"]), robustness_mean=_f(e["eval_robustness_mean"]),
+                  robustness_min=_f(e["eval_robustness_min"]), input_ratio_max=_f(e["eval_input_ratio_max"]),
+                  tube_fraction_mean=_f(e["eval_tube_fraction"]), checkpoint_env_steps=int(_f(e["env_steps"])),
+                  source="last in-training evaluation (no eval.json: the run was cut)")
     return dict(
         run_dir=os.path.relpath(run_dir), case=cfg.env.name, variant=variant_of(cfg), seed=cfg.run.seed,
         backend=cfg.env.backend, reward=cfg.reward.kind, time_aware=cfg.sac.time_aware,
@@ -114,6 +121,7 @@ def run_row(run_dir) -> dict:
         robustness_min=ev.get("robustness_min"), input_ratio_max=ev.get("input_ratio_max"),
         input_limit_kept=ev.get("input_limit_kept"), tube_fraction_mean=ev.get("tube_fraction_mean"),
         episodes=ev.get("episodes"), checkpoint_env_steps=ev.get("checkpoint_env_steps"),
+        budget_env_steps=cfg.run.total_steps, eval_source=ev.get("source", "eval.json (best checkpoint)"),
     )
 
 
@@ -121,7 +129,8 @@ def analytic_row(path) -> dict:
     """A row from a ``python -m stt_rl.baselines.analytic_stt ... --out JSON`` report."""
     a = json.load(open(path))
     return dict(
-        run_dir=os.path.relpath(path), case=a["env"], variant=f"analytic STT controller (k={a['k']:g})",
+        run_dir=os.path.relpath(path), case=a["env"], variant=f"analytic STT controller (k={a['k']:g}, unsaturated), tube "
+        f"{os.path.basename(a['tube']) if a.get('tube') else 'of ' + os.path.basename(a.get('problem', '?'))}",
         seed=a.get("seed"), time_to_satisfaction_s=None, env_steps_to_satisfaction=None,
         wall_time_s=a.get("rollout_wall_s"), satisfaction=a["satisfaction"],
         robustness_mean=a["robustness_mean"], robustness_min=a["robustness_min"],
@@ -155,6 +164,8 @@ def aggregate(rows):
             input_ratio_late_max=_stat([r.get("input_ratio_late_max") for r in rs]),
             wall_time_s=_stat([r.get("wall_time_s") for r in rs]),
             no_training=any(r.get("no_training") for r in rs),
+            env_steps=min([r["env_steps"] for r in rs if r.get("env_steps")] or [0]),
+            budget_env_steps=max([r["budget_env_steps"] for r in rs if r.get("budget_env_steps")] or [0]),
         ))
     return out
 
@@ -179,6 +190,8 @@ def markdown(groups, machine: str = "") -> str:
             t = "no training"
         elif g["reached"] == 0:
             t = f"not reached in {_fmt_stat(g['wall_time_s'], spread=False)} s"
+            if g.get("env_steps") and g.get("budget_env_steps") and g["env_steps"] < g["budget_env_steps"]:
+                t += f" (cut at {g['env_steps']:,} of {g['budget_env_steps']:,} steps)"
         else:
             t = _fmt_stat(g["time_to_satisfaction_s"])
             if g["reached"] < g["n"]:
