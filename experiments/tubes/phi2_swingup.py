@@ -8,8 +8,8 @@ phi2.json (wide theta band on [0, 5] s, centred near 1.7 rad) leaves SAC hanging
 Here the band follows a feasible one-shot swing-up instead, so that tracking the tube *is* the
 swing-up and every step of it is locally rewarded:
 
-1. A reference: Florian dynamics (envs.cartpole.derivative, RK4, dt 0.02), F = +20 N for 0.08 s,
-   -20 N for 0.34 s, +20 N for 0.30 s, coast, and an LQR catch once |theta| < 0.6 rad. theta goes
+1. A reference: Florian dynamics (envs.cartpole.derivative, RK4, dt 0.02), F = +20 N for 4 steps (0.08 s),
+   -20 N for 18 steps (0.36 s), +20 N for 15 steps (0.30 s), coast, and an LQR catch once |theta| < 0.6 rad. theta goes
    pi -> 0 in ~1.3 s (max 3.32 rad), the cart to x = -1.35 m and back.
 2. A strengthened spec: phi2 with G[5,20] |theta| <= 15 deg tightened to G[2.5,20], plus, on each
    0.25 s window of [0, 2.5] s, G[a,b](theta in the reference's range +- 0.35 rad) and
@@ -57,17 +57,19 @@ def _lqr():
     return np.linalg.solve(R, B.T @ P)[0]
 
 
-def reference(horizon=3.0, phases=((0.08, 20.0), (0.34, -20.0), (0.30, 20.0))):
-    """(t, x, theta) of the bang-bang swing-up + LQR catch from the hanging rest state."""
+def reference(horizon=3.0, phases=((4, 20.0), (18, -20.0), (15, 20.0))):
+    """(t, x, theta) of the bang-bang swing-up + LQR catch from the hanging rest state.
+
+    phases: (steps of DT, force); the swing is sensitive to one step more or less."""
     K = _lqr()
     s, out = np.array([0.0, 0.0, math.pi, 0.0]), [(0.0, 0.0, math.pi)]
     for k in range(int(round(horizon / DT))):
-        t, acc, f = k * DT, 0.0, None
-        for dur, force in phases:
-            if t < acc + dur - 1e-12:
+        acc, f = 0, None
+        for n, force in phases:
+            if k < acc + n:
                 f = force
                 break
-            acc += dur
+            acc += n
         if f is None:
             f = float(np.clip(-K @ s, -20, 20)) if abs(s[2]) < 0.6 else 0.0
         s = _step(s, f)
