@@ -20,6 +20,14 @@ from orbax.checkpoint import checkpoint_managers as cm
 __all__ = ["Checkpointer", "score"]
 
 
+def _leaves(tree) -> tuple[dict, list, Any]:
+    """The TrainState as {leaf index: array} without zero-size leaves (orbax refuses those; MJX
+    states carry some), plus all leaves and the treedef to rebuild it."""
+    leaves, treedef = jax.tree.flatten(tree)
+    stored = {str(i): x for i, x in enumerate(leaves) if math.prod(x.shape) > 0}
+    return stored, leaves, treedef
+
+
 def score(meta: dict) -> float:
     """Order of "best": satisfaction first, robustness (squashed below one rollout's worth) second."""
     sat = meta.get("eval_satisfaction")
@@ -52,7 +60,8 @@ class Checkpointer:
         meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
         self.manager.save(
             int(step),
-            args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+            args=ocp.args.Composite(state=ocp.args.StandardSave(_leaves(state)[0]),
+                                    meta=ocp.args.JsonSave(meta)),
             metrics={"score": meta["score"]},
             force=True,
         )
@@ -93,11 +102,17 @@ class Checkpointer:
             lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s),
             abstract, trainer.state_shardings,
         )
+        stored, leaves, treedef = _leaves(target)
         r = self.manager.restore(
             int(step),
-            args=ocp.args.Composite(state=ocp.args.StandardRestore(target), meta=ocp.args.JsonRestore()),
+            args=ocp.args.Composite(state=ocp.args.StandardRestore(stored), meta=ocp.args.JsonRestore()),
         )
-        return r["state"], int(step)
+        restored = [
+            r["state"][str(i)] if str(i) in stored
+            else jax.device_put(np.zeros(x.shape, x.dtype), x.sharding)
+            for i, x in enumerate(leaves)
+        ]
+        return jax.tree.unflatten(treedef, restored), int(step)
 
     def close(self):
         self.manager.close()
