@@ -346,13 +346,17 @@ class Not(_Node):
 
 
 @dataclass(frozen=True, repr=False)
-class And(_Node):
+class _Nary(_Node):
+    """A Boolean connective over two or more formulas (And, Or)."""
+
     args: tuple[Formula, ...]
+    _builder = ""  # the builder that takes any number of arguments, for the error message
 
     def __post_init__(self):
         args = tuple(self.args)
         if len(args) < 2:
-            raise ValueError("And needs at least two arguments (use conj() for any number)")
+            raise ValueError(f"{type(self).__name__} needs at least two arguments "
+                             f"(use {self._builder}() for any number)")
         for a in args:
             _as_formula(a)
         object.__setattr__(self, "args", args)
@@ -363,20 +367,13 @@ class And(_Node):
 
 
 @dataclass(frozen=True, repr=False)
-class Or(_Node):
-    args: tuple[Formula, ...]
+class And(_Nary):
+    _builder = "conj"
 
-    def __post_init__(self):
-        args = tuple(self.args)
-        if len(args) < 2:
-            raise ValueError("Or needs at least two arguments (use disj() for any number)")
-        for a in args:
-            _as_formula(a)
-        object.__setattr__(self, "args", args)
 
-    @property
-    def children(self):
-        return self.args
+@dataclass(frozen=True, repr=False)
+class Or(_Nary):
+    _builder = "disj"
 
 
 @dataclass(frozen=True, repr=False)
