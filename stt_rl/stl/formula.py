@@ -522,8 +522,24 @@ def inside(name: str, region: Region) -> InRegion:
     return InRegion(name, region)
 
 
+class _Comparisons:
+    """``expr >= o`` and friends build atoms through ``self._cmp(op, o)``."""
+
+    def __ge__(self, o):
+        return self._cmp(">=", o)
+
+    def __gt__(self, o):
+        return self._cmp(">", o)
+
+    def __le__(self, o):
+        return self._cmp("<=", o)
+
+    def __lt__(self, o):
+        return self._cmp("<", o)
+
+
 @dataclass(frozen=True)
-class Expr:
+class Expr(_Comparisons):
     """A linear expression ``sum c*var + offset``; comparing it with a number makes an atom."""
 
     terms: Terms = ()
@@ -578,17 +594,6 @@ class Expr:
         d = self - Expr._lift(o)  # d op 0
         return Linear(d.terms, op, -d.offset)
 
-    def __ge__(self, o):
-        return self._cmp(">=", o)
-
-    def __gt__(self, o):
-        return self._cmp(">", o)
-
-    def __le__(self, o):
-        return self._cmp("<=", o)
-
-    def __lt__(self, o):
-        return self._cmp("<", o)
 
     def __abs__(self):
         return AbsExpr(self)
@@ -598,7 +603,7 @@ class Expr:
 
 
 @dataclass(frozen=True)
-class AbsExpr:
+class AbsExpr(_Comparisons):
     """``abs(expr)``; compare it with a number to make an ``Abs`` atom."""
 
     inner: Expr
@@ -610,17 +615,6 @@ class AbsExpr:
             o = o.offset
         return Abs(self.inner.terms, self.inner.offset, op, float(o))
 
-    def __ge__(self, o):
-        return self._cmp(">=", o)
-
-    def __gt__(self, o):
-        return self._cmp(">", o)
-
-    def __le__(self, o):
-        return self._cmp("<=", o)
-
-    def __lt__(self, o):
-        return self._cmp("<", o)
 
 
 def var(name: str) -> Expr:
