@@ -30,6 +30,10 @@ class EnvConfig:
     tube_evaluate: "table" (tube.at(k dt) tabulated once, looked up per step) or "direct".
     disturbance: None, or the bound b (scalar, per-variable sequence or {variable: b}) of the additive
       disturbance w ~ U[-b, b] added to the post-step state; seeded by the episode's rng.
+    tube_starts: the probability that a reset starts at a random time inside the tube instead of at
+      t = 0 in the initial set (`wrappers.TubeStarts`; for training). 0 turns it off.
+    tube_starts_shrink: TubeStarts draws inside the tube shrunk about its centre by this factor.
+    start_tube: the tube TubeStarts draws from (None: `tube`).
     auto_reset: reset to a fresh random initial state when an episode ends.
     time_feature: append t / t_f to the observation (the time-aware SAC needs it).
     """
@@ -43,6 +47,9 @@ class EnvConfig:
     reward_at: str = "next"
     tube_evaluate: str = "table"
     disturbance: Any = None
+    tube_starts: float = 0.0
+    tube_starts_shrink: float = 0.5
+    start_tube: Any = None
     auto_reset: bool = True
     time_feature: bool = True
 

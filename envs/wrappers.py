@@ -3,8 +3,10 @@
 
 The canonical stack (what `envs.make` builds, innermost first):
 
-    DynamicsEnv -> Disturbance -> TubeReward -> TimeAugmentation -> EpisodeLength
+    DynamicsEnv -> Disturbance -> TubeStarts -> TubeReward -> TimeAugmentation -> EpisodeLength
                 -> NonFiniteGuard -> AutoReset
+
+(TubeStarts only when asked for: it changes the training start distribution.)
 
 Every wrapper keeps the contract: `obs[..., :n]` is the physical state, `info["step"]` the clock.
 All work on one environment and under `jax.vmap`; `AutoReset` also takes a batched env (`Vmap`),
@@ -291,6 +293,66 @@ class Disturbance(Wrapper):
         state = self.env.reset(rng)
         state.info["disturbance"] = jnp.zeros_like(state.obs)
         return state
+
+
+class TubeStarts(Wrapper):
+    """Training starts along the tube: reference state initialization (Peng et al., DeepMimic 2018).
+
+    With probability `prob` a reset starts the episode at a random step k0 in [1, num_steps - 1]
+    (so at t0 = k0 dt, shorter by k0 steps) with the tube's variables drawn uniformly inside the
+    tube at t0, shrunk about its centre by `shrink` (rect: the box's half-widths; ball: the
+    radius); the other state variables keep their draw from the initial set. Otherwise the reset is
+    the usual one (k0 = 0, x0 in the initial set). Every trajectory that stays in the tube satisfies
+    the spec, so these are states a satisfying run passes through: the agent sees the late phases
+    of the task from the first episodes on, instead of only after it has learnt the early ones.
+    Training only: evaluation starts from the initial set. The state pytree is unchanged.
+    """
+
+    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5):
+        super().__init__(env)
+        if not 0.0 <= float(prob) <= 1.0:
+            raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
+        if not 0.0 <= float(shrink) <= 1.0:
+            raise ValueError(f"tube_starts_shrink must be in [0, 1], got {shrink}")
+        shape = getattr(tube, "shape", None)
+        if shape not in ("rect", "ball"):
+            raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
+        names = tuple(env.state_names)
+        missing = [v for v in tube.variables if v not in names]
+        if missing:
+            raise ValueError(f"tube variables {missing} are not state variables {names}")
+        self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
+        self._idx = np.asarray([names.index(v) for v in tube.variables], np.int32)
+        steps = np.arange(int(env.num_steps), dtype=np.float32) * np.float32(env.dt)
+        a, b = tube.at(jnp.asarray(steps))
+        a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+        if shape == "rect":
+            self._centre, self._half = (a + b) / 2, (b - a) / 2
+        else:
+            self._centre, self._half = a, b.reshape(-1)
+
+    def reset(self, rng):
+        rng = _as_raw_key(rng)
+        rng, k_use, k_step, k_x = jax.random.split(rng, 4)
+        state = self.env.reset(rng)
+        K = self._centre.shape[0]
+        k0 = jax.random.randint(k_step, (), 1, max(K, 2))
+        use = (jax.random.uniform(k_use) < self.prob) & (K > 1)
+        c, h = jnp.asarray(self._centre)[k0], jnp.asarray(self._half)[k0]
+        d = self._idx.shape[0]
+        if self.tube.shape == "rect":
+            z = c + self.shrink * h * jax.random.uniform(k_x, (d,), jnp.float32, -1.0, 1.0)
+        else:  # uniform in the ball of radius shrink * r(t0)
+            k_dir, k_rad = jax.random.split(k_x)
+            v = jax.random.normal(k_dir, (d,), jnp.float32)
+            v = v / jnp.maximum(jnp.linalg.norm(v), 1e-12)
+            z = c + self.shrink * h * jax.random.uniform(k_rad) ** (1.0 / d) * v
+        x = state.obs.at[self._idx].set(z)
+        started = self.env.replace_physical_state(state, x)
+        info = dict(started.info)
+        info["step"] = k0.astype(state.info["step"].dtype)
+        started = started.replace(info=info)
+        return _where(use, started, state)
 
 
 class Vmap(Wrapper):

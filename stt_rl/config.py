@@ -137,6 +137,12 @@ class SACConfig:
     """Subtracted from the physical state before the networks (empty: 0)."""
     obs_scale: tuple[float, ...] = ()
     """The physical state is divided by this after the offset (empty: 1)."""
+    tube_starts: float = 0.0
+    """Probability that a training episode starts at a random time t0, inside the tube at t0
+    (reference state initialization; ``envs.wrappers.TubeStarts``), instead of at t = 0 in the
+    initial set. Evaluation always starts from the initial set. 0 turns it off."""
+    tube_starts_shrink: float = 0.5
+    """Tube starts are drawn inside the tube shrunk about its centre by this factor."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0

@@ -47,9 +47,13 @@ WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")
 
 
 class Task(NamedTuple):
+    """The spec, its tube, the evaluation env (starts in the initial set) and the training env
+    (the same, or with ``sac.tube_starts`` its starts spread along the tube)."""
+
     spec: Any
     tube: Any
     env: Any
+    train_env: Any = None
 
 
 def load_spec(path: str):
@@ -131,9 +135,21 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
         kw["dt"] = cfg.env.dt
     kw.update(reward.env_overrides(cfg.reward, tube))
     kw.update(cfg.env.overrides)
-    env = envs.make(cfg.env.name, backend=cfg.env.backend, **kw)
-    env = reward.wrap(env, cfg.reward, spec, cfg.spec.until)
-    return Task(spec, tube, env)
+    env = reward.wrap(envs.make(cfg.env.name, backend=cfg.env.backend, **kw), cfg.reward, spec,
+                      cfg.spec.until)
+    train_env = env
+    if cfg.sac.tube_starts > 0:
+        if cfg.reward.kind == "sparse":
+            raise config_mod.ConfigError(
+                "sac.tube_starts needs a history-free reward: reward.kind = 'sparse' scores the whole "
+                "episode from t = 0")
+        try:
+            starts = envs.make(cfg.env.name, backend=cfg.env.backend, tube_starts=cfg.sac.tube_starts,
+                               tube_starts_shrink=cfg.sac.tube_starts_shrink, start_tube=tube, **kw)
+        except ValueError as e:
+            raise config_mod.ConfigError(f"sac.tube_starts: {e}") from None
+        train_env = reward.wrap(starts, cfg.reward, spec, cfg.spec.until)
+    return Task(spec, tube, env, train_env)
 
 
 def build_trainer(cfg, env):
@@ -195,7 +211,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         with open(cfg_path, "w") as f:
             f.write(config_mod.dumps(cfg))
     task = build_task(cfg, run_dir)
-    trainer = build_trainer(cfg, task.env)
+    trainer = build_trainer(cfg, task.train_env)
     N = cfg.sac.num_envs
     per_chunk = trainer.transitions_per_chunk
     eval_every_chunks = max(1, math.ceil(cfg.run.eval_every / per_chunk))

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The GPU benchmark runs, in phases that fit the device's 10-minute call (README, "Performance").
+#   source benchmarks/gpu/setup.sh && bash benchmarks/gpu/run.sh PHASE [OUT_DIR]
+# PHASE tts:    time to satisfaction, turtlebot and spacecraft, seeds 0-2 (each run's own process)
+#       envs:   env throughput 1k-1M (analytic) and 1k-64k (MJX), then SAC throughput
+#       cost:   the cost model (benchmarks/cost_model.py) at GPU sizes
+#       cartpole: time to satisfaction of the cart-pole, seeds 0-2
+# Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
+set -u
+phase=${1:?phase: tts, envs, cost or cartpole}
+out=${2:-${OUT:-benchmarks/results/gpu}}
+mkdir -p "$out"
+log="$out/log_$phase.txt"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$log" 2>&1
+common=(--override run.figures=false --override run.tensorboard=false)
+case "$phase" in
+tts)
+    timeout 560 python3 benchmarks/time_to_satisfaction.py \
+        --configs experiments/turtlebot.toml,experiments/spacecraft.toml --seeds 0,1,2 --timeout 90 \
+        "${common[@]}" --runs-dir /tmp/tts --out "$out/time_to_satisfaction_gpu.json" 2>&1 | tee -a "$log"
+    ;;
+cartpole)
+    timeout 560 python3 benchmarks/time_to_satisfaction.py \
+        --configs experiments/cartpole.toml --seeds 0,1,2 --timeout 180 \
+        "${common[@]}" --runs-dir /tmp/tts --out "$out/time_to_satisfaction_cartpole_gpu.json" 2>&1 | tee -a "$log"
+    ;;
+envs)
+    timeout 240 python3 benchmarks/env_throughput.py --backends analytic \
+        --sizes 1024,4096,16384,65536,262144,1048576 --steps 200 \
+        --out "$out/env_throughput_analytic_gpu.json" 2>&1 | tee -a "$log"
+    timeout 240 python3 benchmarks/env_throughput.py --backends mjx --envs cartpole,spacecraft,turtlebot \
+        --mjx-sizes 1024,4096,16384,65536 --mjx-steps 100 \
+        --out "$out/env_throughput_mjx_gpu.json" 2>&1 | tee -a "$log"
+    timeout 100 python3 benchmarks/sac_throughput.py --skip-brax \
+        --out "$out/sac_throughput_gpu.json" 2>&1 | tee -a "$log"
+    ;;
+cost)
+    timeout 560 python3 benchmarks/cost_model.py --out "$out/cost_model_gpu.json" \
+        --plot "$out/cost_model_gpu.png" 2>&1 | tee -a "$log"
+    ;;
+*)
+    echo "unknown phase $phase" >&2
+    exit 2
+    ;;
+esac
