@@ -179,7 +179,7 @@ def device_peak(peak_tflops: float | None = None) -> dict:
     """The peak to compare with: {"tflops", "kind", "source", "estimate", "table"}."""
     dev = jax.devices()[0]
     kind = getattr(dev, "device_kind", dev.platform)
-    precision = jax.config.jax_default_matmul_precision
+    precision = getattr(jax.config, "jax_default_matmul_precision", None)
     if peak_tflops:
         return {"tflops": float(peak_tflops), "kind": kind, "source": "--peak-tflops", "estimate": False,
                 "table": {"given": float(peak_tflops)}}
@@ -841,7 +841,7 @@ def main(argv=None) -> dict:
     res = {
         "benchmark": "cost_model", "quick": a.quick, "profile": profile, "env": f"{a.env} (analytic)",
         "backend": backend, "device_kind": peak["kind"], "devices": len(jax.devices()),
-        "matmul_precision": str(jax.config.jax_default_matmul_precision),
+        "matmul_precision": str(getattr(jax.config, "jax_default_matmul_precision", None)),
         "versions": _versions(), "machine": _machine(), "base": base, "sizes": sz,
         "peak": peak, "summary": summary, "axes": res_axes, "fits": fits, "ceiling": ceiling,
         "flops": {"convention": sac_update_flops.__doc__.strip().split("\n\n")[1].strip(),
