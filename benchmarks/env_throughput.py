@@ -130,6 +130,20 @@ def main(argv=None):
     if a.quick:
         sizes, mjx_sizes, T, Tm = [256], [4], 20, 2
     rows = []
+    out = a.out if not a.quick else a.out.replace(".json", "_quick.json")
+    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+    result = {"machine": machine(), "quick": a.quick,
+              "actions": "pre-generated bank of 8 random [B, m] batches, cycled by step index",
+              "tube": "stt_rl.tubes.Tube, Bernstein (turtlebot ball deg 6, cartpole rect deg 6, "
+                      "spacecraft rect deg 5), tube_evaluate='table'",
+              "full_stack": "envs.make(name, backend, num_envs=B, tube=tube): tube reward, time "
+                            "feature, episode length, NaN guard, auto-reset",
+              "rows": rows}
+
+    def write():  # after every row: a run stopped by a time limit keeps what it measured
+        with open(out, "w") as f:
+            json.dump(result, f, indent=2)
+
     print(f"{'env':11s} {'backend':8s} {'B':>6s} {'T':>5s} {'full Msteps/s':>14s} {'bare Msteps/s':>14s} "
           f"{'overhead':>8s}  {'C rollout Msteps/s':>18s}")
     for backend in a.backends.split(","):
@@ -150,20 +164,11 @@ def main(argv=None):
                 if backend == "mjx" and name == "cartpole":
                     row["c_rollout_steps_per_s"] = rollout_rate(bare, B, steps)
                 rows.append(row)
+                write()
                 c = row.get("c_rollout_steps_per_s")
                 print(f"{name:11s} {backend:8s} {B:6d} {steps:5d} {r_full / 1e6:14.3f} {r_bare / 1e6:14.3f} "
                       f"{row['overhead']:8.2f}  {'' if c is None else f'{c / 1e6:18.3f}'}", flush=True)
-    result = {"machine": machine(), "quick": a.quick,
-              "actions": "pre-generated bank of 8 random [B, m] batches, cycled by step index",
-              "tube": "stt_rl.tubes.Tube, Bernstein (turtlebot ball deg 6, cartpole rect deg 6, "
-                      "spacecraft rect deg 5), tube_evaluate='table'",
-              "full_stack": "envs.make(name, backend, num_envs=B, tube=tube): tube reward, time "
-                            "feature, episode length, NaN guard, auto-reset",
-              "rows": rows}
-    out = a.out if not a.quick else a.out.replace(".json", "_quick.json")
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    with open(out, "w") as f:
-        json.dump(result, f, indent=2)
+    write()
     print("wrote", out)
     return result
 
