@@ -179,7 +179,7 @@ def run(config: str, *, overrides: Sequence[str], seed: int, budget_s: float, ev
     torch.manual_seed(seed)
     cfg = config_mod.load(config, list(overrides) + [f"run.seed={seed}"])
     task = build_task(cfg)
-    features = make_features(cfg.sac, task.env.observation_size)
+    features = make_features(cfg.sac, task.env.observation_size, task.tube, task.env)
     Gym = make_gym_env(task.env, features, seed)
     venv = DummyVecEnv([(lambda i=i: _seeded(Gym, seed * 1000 + i)) for i in range(n_envs)])
     s = cfg.sac

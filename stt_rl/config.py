@@ -137,6 +137,9 @@ class SACConfig:
     """Subtracted from the physical state before the networks (empty: 0)."""
     obs_scale: tuple[float, ...] = ()
     """The physical state is divided by this after the offset (empty: 1)."""
+    tube_features: bool = False
+    """Also feed the networks the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube centre's
+    rate c_i'(t), per tube dimension: functions of [x, t], in the tube's coordinates."""
     tube_starts: float = 0.0
     """Probability that a training episode starts at a random time t0, inside the tube at t0
     (reference state initialization; ``envs.wrappers.TubeStarts``), instead of at t = 0 in the

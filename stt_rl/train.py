@@ -152,10 +152,15 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
     return Task(spec, tube, env, train_env)
 
 
-def build_trainer(cfg, env):
+def build_trainer(cfg, env, tube=None):
     from stt_rl import sac
 
-    return sac.make_train(cfg, env)
+    try:
+        return sac.make_train(cfg, env, tube=tube)
+    except ValueError as e:
+        if "sac." in str(e):
+            raise config_mod.ConfigError(str(e)) from None
+        raise
 
 
 # --------------------------------------------------------------------------- metrics file
@@ -211,7 +216,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         with open(cfg_path, "w") as f:
             f.write(config_mod.dumps(cfg))
     task = build_task(cfg, run_dir)
-    trainer = build_trainer(cfg, task.train_env)
+    trainer = build_trainer(cfg, task.train_env, task.tube)
     N = cfg.sac.num_envs
     per_chunk = trainer.transitions_per_chunk
     eval_every_chunks = max(1, math.ceil(cfg.run.eval_every / per_chunk))

@@ -24,7 +24,7 @@ def task():
 
     cfg = config_mod.load(os.path.join(ROOT, "experiments", "quickstart.toml"))
     t = build_task(cfg)
-    return cfg, t, make_features(cfg.sac, t.env.observation_size)
+    return cfg, t, make_features(cfg.sac, t.env.observation_size, t.tube, t.env)
 
 
 def test_gym_wrapper_is_a_gymnasium_env(task):

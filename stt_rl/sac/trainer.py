@@ -109,22 +109,62 @@ def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
     return devices[:d]
 
 
-def make_features(cfg, obs_size: int) -> Callable:
-    """Network input from an observation [x, t/t_f]: optional static scaling, optional time."""
+def tube_table(tube, dt: float, num_steps: int):
+    """Per step k = 0..num_steps: the tube's centre c(k dt), half-width h (rect: per dimension;
+    ball: the radius, per dimension) and centre rate c'(k dt) (central differences), float32."""
+    t = np.arange(num_steps + 1, dtype=np.float64) * dt
+    a, b = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t, jnp.float32)))
+    if tube.shape == "rect":
+        c, h = (a + b) / 2, (b - a) / 2
+    else:
+        c, h = a, np.broadcast_to(b.reshape(-1, 1), a.shape)
+    rate = np.gradient(c, dt, axis=0) if num_steps > 0 else np.zeros_like(c)
+    return tuple(np.asarray(v, np.float32) for v in (c, np.maximum(h, 1e-6), rate))
+
+
+def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
+    """Network input from an observation [x, t/t_f]: optional static scaling, optional time.
+
+    With ``cfg.tube_features`` (needs the tube and the env, for its state names, dt and steps) the
+    input also holds, per tube dimension i, the normalized tube error e_i = (x_i - c_i(t)) / h_i(t)
+    (the analytic STT controller's e; |e_i| < 1 inside a rect tube) and the centre's rate
+    c_i'(t) / obs_scale_i. Both are functions of [x, t]: the policy still sees only the state and
+    the time, in coordinates of the tube.
+    """
     n = obs_size - 1
     off = np.zeros(n, np.float32) if not cfg.obs_offset else np.asarray(cfg.obs_offset, np.float32)
     scale = np.ones(n, np.float32) if not cfg.obs_scale else np.asarray(cfg.obs_scale, np.float32)
     if off.shape != (n,) or scale.shape != (n,):
         raise ValueError(f"sac.obs_offset/obs_scale must have {n} entries (the physical state)")
     identity = not cfg.obs_offset and not cfg.obs_scale
+    table = None
+    if getattr(cfg, "tube_features", False):
+        if not cfg.time_aware:
+            raise ValueError("sac.tube_features needs sac.time_aware = true (the tube features carry t)")
+        if tube is None or env is None:
+            raise ValueError("sac.tube_features needs the tube and the env")
+        names = tuple(env.state_names)
+        missing = [v for v in tube.variables if v not in names]
+        if missing:
+            raise ValueError(f"tube variables {missing} are not state variables {names}")
+        idx = np.asarray([names.index(v) for v in tube.variables])
+        K = int(env.num_steps)
+        c, h, rate = tube_table(tube, float(env.dt), K)
+        table = (idx, K, c, h, rate / scale[idx])
 
     def features(obs):
         x = obs[..., :n]
         if not identity:
             x = (x - off) / scale
-        if cfg.time_aware:
-            return jnp.concatenate([x, obs[..., n:]], axis=-1)
-        return x
+        if not cfg.time_aware:
+            return x
+        parts = [x, obs[..., n:]]
+        if table is not None:
+            idx, K, c, h, rate = table
+            k = jnp.clip(jnp.round(obs[..., n] * K).astype(jnp.int32), 0, K)
+            e = (obs[..., idx] - jnp.asarray(c)[k]) / jnp.asarray(h)[k]
+            parts += [jnp.clip(e, -10.0, 10.0), jnp.asarray(rate)[k]]
+        return jnp.concatenate(parts, axis=-1)
 
     return features
 
@@ -135,11 +175,12 @@ def _local_slice(x, size: int, axis: int = 0):
     return lax.dynamic_slice_in_dim(x, start, size, axis=axis)
 
 
-def make_train(config, env, *, chunk_iterations: int | None = None, devices=None) -> Trainer:
+def make_train(config, env, *, chunk_iterations: int | None = None, devices=None, tube=None) -> Trainer:
     """Build the SAC trainer for a brax-style ``env`` (no auto-reset; obs = [x, t/t_f]).
 
     ``chunk_iterations`` is the number of vectorised env steps per ``train_chunk`` call (default:
-    ``run.log_every`` or ``run.eval_every`` of a full Config, divided by ``num_envs``).
+    ``run.log_every`` or ``run.eval_every`` of a full Config, divided by ``num_envs``). ``tube``:
+    the run's tube, for ``sac.tube_features``.
     """
     run_cfg = getattr(config, "run", None)
     cfg = getattr(config, "sac", config)
@@ -163,8 +204,8 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
     if rows < 2:
         raise ValueError(f"sac.buffer_size={cfg.buffer_size} holds fewer than 2 steps of {N} envs")
     layout = rb.Layout(obs_size, m)
-    features = make_features(cfg, obs_size)
-    feat_size = obs_size if cfg.time_aware else obs_size - 1
+    features = make_features(cfg, obs_size, tube, env)
+    feat_size = int(jax.eval_shape(features, jax.ShapeDtypeStruct((obs_size,), jnp.float32)).shape[-1])
     actor = Actor(m, tuple(cfg.hidden_sizes), cfg.layer_norm)
     critic = TwinCritic(tuple(cfg.hidden_sizes), cfg.layer_norm)
     target_entropy = float(-m if cfg.target_entropy is None else cfg.target_entropy)
