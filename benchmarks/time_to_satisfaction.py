@@ -14,6 +14,11 @@ the imports, the tube synthesis, every JIT compilation and every evaluation. ``p
 the whole process as seen from here (interpreter start to exit). A seed that never gets there
 within the config's ``run.total_steps`` counts as infinite (null in the JSON) in the median.
 
+``--vmap-seeds``: one process per config trains all the seeds at once (``sac.num_seeds``, vmapped;
+seed i is ``run.seed + i``, so the seeds must be consecutive) and stops when every seed is at
+100%; a seed's time is the first evaluation at which it alone is at 100% (``seeds.csv``). The
+seeds then share the process's clock and the device, which on a GPU costs them little.
+
 Default configs: experiments/{turtlebot,cartpole,spacecraft}.toml, those that exist (else the
 quickstart). Writes benchmarks/results/time_to_satisfaction[_quick].json (or --out).
 """
@@ -98,6 +103,37 @@ def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *,
     return rec
 
 
+def first_satisfaction_per_seed(seeds_csv: Path, seeds: Sequence[int]) -> list[dict]:
+    """first_satisfaction for each seed of a vmapped run, from its seeds.csv."""
+    out = {s: {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
+               "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None} for s in seeds}
+    if seeds_csv.is_file():
+        with open(seeds_csv, newline="") as f:
+            for row in csv.DictReader(f):
+                s = int(row["seed"])
+                if s not in out:
+                    continue
+                o = out[s]
+                o["evaluations"] += 1
+                o["last_eval_satisfaction"] = float(row["eval_satisfaction"])
+                o["last_wall_time_s"] = float(row["wall_time_s"])
+                if float(row["eval_satisfaction"]) >= 1.0 and not o["reached"]:
+                    o.update(reached=True, time_to_satisfaction_s=float(row["wall_time_s"]),
+                             env_steps_at_satisfaction=int(float(row["env_steps"])))
+    return [{"seed": s, **out[s]} for s in seeds]
+
+
+def run_vmapped(config: str, seeds: Sequence[int], run_dir: Path, overrides: Sequence[str], *,
+                timeout: float | None, final_eval: bool) -> list[dict]:
+    if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
+        raise ValueError(f"--vmap-seeds needs consecutive seeds, got {list(seeds)}")
+    rec = run_seed(config, seeds[0], run_dir, [*overrides, f"sac.num_seeds={len(seeds)}"],
+                   timeout=timeout, final_eval=final_eval)
+    per = first_satisfaction_per_seed(run_dir / "seeds.csv", seeds)
+    shared = {k: rec[k] for k in ("command", "returncode", "process_wall_s") if k in rec}
+    return [{**p, **shared, "vmapped_seeds": len(seeds)} for p in per]
+
+
 def _median(xs):
     xs = sorted(xs)
     n = len(xs)
@@ -131,6 +167,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--runs-dir", default="", help="keep the run directories here (default: a temporary folder)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run")
     p.add_argument("--final-eval", action="store_true", help="let each run do its final evaluation too")
+    p.add_argument("--vmap-seeds", action="store_true",
+                   help="train the seeds together in one process per config (sac.num_seeds)")
     p.add_argument("--out", default=None, help="results JSON")
     a = p.parse_args(argv)
     configs = [c for c in a.configs.split(",") if c] or ([str(QUICKSTART)] if a.quick else default_configs())
@@ -146,9 +184,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
         for c in configs:
             stem = Path(c).stem
             runs = []
-            for s in seeds:
-                rec = run_seed(c, s, runs_dir / f"{stem}_seed{s}", overrides, timeout=a.timeout,
-                               final_eval=a.final_eval)
+            if a.vmap_seeds:
+                recs = run_vmapped(c, seeds, runs_dir / f"{stem}_seeds", overrides, timeout=a.timeout,
+                                   final_eval=a.final_eval)
+            else:
+                recs = (run_seed(c, s, runs_dir / f"{stem}_seed{s}", overrides, timeout=a.timeout,
+                                 final_eval=a.final_eval) for s in seeds)
+            for rec in recs:
+                s = rec["seed"]
                 t = rec["time_to_satisfaction_s"]
                 print(f"{stem} seed {s}: " + (f"100% at {t:.1f} s ({rec['env_steps_at_satisfaction']:,} env steps)"
                                               if rec["reached"] else
@@ -167,6 +210,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         jax_v, device = None, None
     result = {
         "benchmark": "time_to_satisfaction", "quick": a.quick, "seeds": seeds, "overrides": overrides,
+        "vmapped_seeds": a.vmap_seeds,
         "machine": {"host": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "loadavg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
         "jax": jax_v, "device": device, "time": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -44,6 +44,9 @@ METRIC_COLUMNS = (
     "steps_per_s", "updates_per_s",
 )
 WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")
+# seeds.csv (sac.num_seeds > 1): one row per seed and evaluation
+SEED_COLUMNS = ("env_steps", "wall_time_s", "seed", "eval_satisfaction", "eval_robustness_mean",
+                "eval_robustness_min")
 
 
 class Task(NamedTuple):
@@ -173,10 +176,10 @@ def _read_rows(path):
         return list(csv.DictReader(f))
 
 
-def _truncate_metrics(path, env_steps: int):
+def _truncate_metrics(path, env_steps: int, columns=METRIC_COLUMNS):
     rows = [r for r in _read_rows(path) if int(float(r["env_steps"])) <= env_steps]
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+        w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
         w.writerows(rows)
 
@@ -225,6 +228,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                                  episodes=cfg.run.eval_episodes, until=cfg.spec.until)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     metrics_path = os.path.join(run_dir, "metrics.csv")
+    seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
 
     wall_offset = 0.0
     if resume:
@@ -234,6 +238,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         wall_offset = float(meta.get("wall_time_s") or 0.0)
         if lead:
             _truncate_metrics(metrics_path, chunk * per_chunk)
+            if seeds_path and os.path.exists(seeds_path):
+                _truncate_metrics(seeds_path, chunk * per_chunk, SEED_COLUMNS)
         print(f"resumed {run_dir} at {chunk * per_chunk:,} env steps", file=sys.stderr)
         last_sat = meta.get("eval_satisfaction")
     else:
@@ -242,6 +248,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         if lead:
             with open(metrics_path, "w", newline="") as f:
                 csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writeheader()
+            if seeds_path:
+                with open(seeds_path, "w", newline="") as f:
+                    csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
         last_sat = None
 
     writer = None
@@ -287,6 +296,14 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         if lead:
             with open(metrics_path, "a", newline="") as f:
                 csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
+            if seeds_path and is_eval:  # seed i is run.seed + i
+                with open(seeds_path, "a", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=SEED_COLUMNS)
+                    for i, sm in enumerate(sums):
+                        w.writerow({"env_steps": env_steps, "wall_time_s": _fmt(row["wall_time_s"]),
+                                    "seed": cfg.run.seed + i, "eval_satisfaction": _fmt(float(sm["satisfaction"])),
+                                    "eval_robustness_mean": _fmt(float(sm["robustness_mean"])),
+                                    "eval_robustness_min": _fmt(float(sm["robustness_min"]))})
         if writer is not None:
             for k in METRIC_COLUMNS[1:]:
                 v = row.get(k)
