@@ -64,6 +64,18 @@ def per_variable(value, names: Sequence[str], what: str) -> np.ndarray:
     return arr
 
 
+def tube_indices(tube: Any, state_names: Sequence[str]) -> np.ndarray:
+    """Indices of the tube's variables in the state (a rect or ball tube, matched by name)."""
+    shape = getattr(tube, "shape", None)
+    if shape not in ("rect", "ball"):
+        raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
+    names = tuple(state_names)
+    missing = [v for v in tube.variables if v not in names]
+    if missing:
+        raise ValueError(f"tube variables {missing} are not state variables {names}")
+    return np.asarray([names.index(v) for v in tube.variables])
+
+
 class TimeAugmentation(Wrapper):
     """Appends t / t_f to the observation (the time-aware state of the paper, normalized)."""
 
@@ -103,16 +115,11 @@ class TubeReward(Wrapper):
         self.evaluate = evaluate
         if at not in ("next", "current"):
             raise ValueError(f"TubeReward at= must be 'next' or 'current', got {at!r}")
-        shape = getattr(tube, "shape", None)
-        if shape not in ("rect", "ball"):
-            raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
-        names = tuple(env.state_names)
-        missing = [v for v in tube.variables if v not in names]
-        if missing:
-            raise ValueError(f"tube variables {missing} are not state variables {names}")
+        idx = tube_indices(tube, env.state_names)
+        shape = tube.shape
         self.tube = tube
         self.at = at
-        self._idx = tuple(names.index(v) for v in tube.variables)
+        self._idx = tuple(int(i) for i in idx)
         d = len(self._idx)
         if shape == "rect":
             self._gains = per_variable(gains, tuple(tube.variables), "reward_gains")
@@ -314,15 +321,10 @@ class TubeStarts(Wrapper):
             raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
         if not 0.0 <= float(shrink) <= 1.0:
             raise ValueError(f"tube_starts_shrink must be in [0, 1], got {shrink}")
-        shape = getattr(tube, "shape", None)
-        if shape not in ("rect", "ball"):
-            raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
-        names = tuple(env.state_names)
-        missing = [v for v in tube.variables if v not in names]
-        if missing:
-            raise ValueError(f"tube variables {missing} are not state variables {names}")
+        idx = tube_indices(tube, env.state_names)
+        shape = tube.shape
         self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
-        self._idx = np.asarray([names.index(v) for v in tube.variables], np.int32)
+        self._idx = idx.astype(np.int32)
         steps = np.arange(int(env.num_steps), dtype=np.float32) * np.float32(env.dt)
         a, b = tube.at(jnp.asarray(steps))
         a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)

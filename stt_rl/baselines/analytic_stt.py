@@ -118,16 +118,17 @@ def check_applicable(env, tube, *, samples: int = 16, tol: float = 0.05, seed: i
     if not hasattr(env, "flow"):
         raise NotApplicableError(f"env {name!r} ({getattr(env, 'backend', '?')} backend) has no analytic "
                                  "flow(x, u); use the analytic backend")
-    names = tuple(env.state_names)
-    missing = [v for v in tube.variables if v not in names]
-    if missing:
-        raise NotApplicableError(f"tube variables {missing} are not state variables {names}")
-    idx = np.asarray([names.index(v) for v in tube.variables])
+    from envs.wrappers import tube_indices
+
+    try:
+        idx = tube_indices(tube, env.state_names)
+    except ValueError as e:
+        raise NotApplicableError(str(e)) from None
     m = int(env.action_size)
     d = len(idx)
     rng = np.random.default_rng(seed)
     lo0, hi0 = (np.asarray(a, np.float32) for a in (env._init_lo, env._init_hi))
-    xs = rng.uniform(lo0, hi0, size=(samples, len(names))).astype(np.float32)
+    xs = rng.uniform(lo0, hi0, size=(samples, len(env.state_names))).astype(np.float32)
     jac = jax.vmap(jax.jacfwd(lambda x, u: env.flow(x, u)[idx], argnums=1), in_axes=(0, None))
     B = np.asarray(jac(jnp.asarray(xs), jnp.zeros((m,), jnp.float32)), np.float64)  # [S, d, m]
     scale = np.max(np.abs(B), axis=(0, 1))

@@ -143,11 +143,9 @@ def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
             raise ValueError("sac.tube_features needs sac.time_aware = true (the tube features carry t)")
         if tube is None or env is None:
             raise ValueError("sac.tube_features needs the tube and the env")
-        names = tuple(env.state_names)
-        missing = [v for v in tube.variables if v not in names]
-        if missing:
-            raise ValueError(f"tube variables {missing} are not state variables {names}")
-        idx = np.asarray([names.index(v) for v in tube.variables])
+        from envs.wrappers import tube_indices
+
+        idx = tube_indices(tube, env.state_names)
         K = int(env.num_steps)
         c, h, rate = tube_table(tube, float(env.dt), K)
         table = (idx, K, c, h, rate / scale[idx])
