@@ -5,6 +5,8 @@
 #       envs:   env throughput 1k-1M (analytic) and 1k-64k (MJX), then SAC throughput
 #       cost:   the cost model (benchmarks/cost_model.py) at GPU sizes
 #       cartpole: time to satisfaction of the cart-pole, seeds 0-2
+#       all:    time to satisfaction of the three case studies, seeds 0-2 vmapped in one process
+#               each (--vmap-seeds), then the cost model's updates-per-step axis and ceilings
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
 set -u
 phase=${1:?phase: tts, envs, cost or cartpole}
@@ -33,6 +35,18 @@ envs)
         --out "$out/env_throughput_mjx_gpu.json" 2>&1 | tee -a "$log"
     timeout 100 python3 benchmarks/sac_throughput.py --skip-brax \
         --out "$out/sac_throughput_gpu.json" 2>&1 | tee -a "$log"
+    ;;
+all)
+    for case in cartpole turtlebot spacecraft; do
+        t=60; [ "$case" = cartpole ] && t=230
+        timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
+            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts \
+            --out "$out/time_to_satisfaction_${case}_gpu.json" 2>&1 | tee -a "$log"
+        tail -n 3 /tmp/tts/${case}_seeds.log >>"$log" 2>/dev/null
+        cp /tmp/tts/${case}_seeds/seeds.csv "$out/${case}_seeds_gpu.csv" 2>/dev/null
+    done
+    timeout 90 python3 benchmarks/cost_model.py --axes updates --updates 1,16,64 \
+        --out "$out/cost_model_gpu.json" --plot "$out/cost_model_gpu.png" 2>&1 | tee -a "$log"
     ;;
 cost)
     timeout 560 python3 benchmarks/cost_model.py --out "$out/cost_model_gpu.json" \
