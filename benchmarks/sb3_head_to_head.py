@@ -7,10 +7,11 @@ Requirements (the [h2h] extra): ``pip install torch==2.13.0 stable-baselines3 gy
     python benchmarks/sb3_head_to_head.py --configs experiments/spacecraft.toml --ours-s 95
     python benchmarks/sb3_head_to_head.py --quick                        # quickstart task, 30 s budget
 
-SB3 gets exactly our task: the env is ``stt_rl.train.build_task(config)`` -- the same dynamics,
-tube (loaded or synthesized as our run does), tube reward, time-augmented observation, horizon and
-initial set -- behind a gymnasium wrapper (`SttGymEnv`), and the network sees the same features
-as ours (``sac.obs_offset``/``obs_scale`` and t/t_f, via ``stt_rl.sac.trainer.make_features``).
+SB3 gets exactly our task: the env is ``stt_rl.train.build_task(config)``'s training env -- the
+same dynamics, tube (loaded or synthesized as our run does), tube reward, time-augmented
+observation, horizon, initial set and training starts (``sac.tube_starts``) -- behind a gymnasium
+wrapper (`SttGymEnv`), and the network sees the same features as ours (``sac.obs_offset``/
+``obs_scale``, t/t_f and ``sac.tube_features``, via ``stt_rl.sac.trainer.make_features``).
 Its SAC takes the config's network widths, learning rate, gamma, tau, batch size, buffer size,
 learning starts and initial temperature; the rest is SB3's usual SAC (one env, one gradient step
 per env step: ``--n-envs`` and ``--gradient-steps`` change that; torch on one thread, which ran
@@ -180,7 +181,7 @@ def run(config: str, *, overrides: Sequence[str], seed: int, budget_s: float, ev
     cfg = config_mod.load(config, list(overrides) + [f"run.seed={seed}"])
     task = build_task(cfg)
     features = make_features(cfg.sac, task.env.observation_size, task.tube, task.env)
-    Gym = make_gym_env(task.env, features, seed)
+    Gym = make_gym_env(task.train_env, features, seed)  # the training starts ours gets (sac.tube_starts)
     venv = DummyVecEnv([(lambda i=i: _seeded(Gym, seed * 1000 + i)) for i in range(n_envs)])
     s = cfg.sac
     model = sb3.SAC(

@@ -125,12 +125,25 @@ def run_row(run_dir) -> dict:
     )
 
 
+def _analytic_tube_name(a: dict) -> str:
+    if a.get("tube"):
+        return os.path.basename(a["tube"])
+    problem = a.get("problem", "?")
+    try:  # an experiment config: its tube.path
+        from stt_rl import config as config_mod
+
+        return os.path.basename(config_mod.load(problem).tube.path) or "synthesized from the spec"
+    except Exception:
+        return "of " + os.path.basename(problem)
+
+
 def analytic_row(path) -> dict:
     """A row from a ``python -m stt_rl.baselines.analytic_stt ... --out JSON`` report."""
     a = json.load(open(path))
     return dict(
-        run_dir=os.path.relpath(path), case=a["env"], variant=f"analytic STT controller (k={a['k']:g}, unsaturated), tube "
-        f"{os.path.basename(a['tube']) if a.get('tube') else 'of ' + os.path.basename(a.get('problem', '?'))}",
+        run_dir=os.path.relpath(path), case=a["env"],
+        variant=f"analytic STT controller (k={a['k']:g}, {'saturated' if a.get('saturate') else 'unsaturated'}, "
+        f"hold {a.get('control_dt', math.nan):g} s), tube {_analytic_tube_name(a)}",
         seed=a.get("seed"), time_to_satisfaction_s=None, env_steps_to_satisfaction=None,
         wall_time_s=a.get("rollout_wall_s"), satisfaction=a["satisfaction"],
         robustness_mean=a["robustness_mean"], robustness_min=a["robustness_min"],

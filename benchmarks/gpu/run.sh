@@ -37,15 +37,20 @@ envs)
         --out "$out/sac_throughput_gpu.json" 2>&1 | tee -a "$log"
     ;;
 all)
-    for case in cartpole turtlebot spacecraft; do
-        t=60; [ "$case" = cartpole ] && t=230
+    # BUDGET (seconds, default 480) bounds the whole phase; each step gets what is left of it.
+    deadline=$((SECONDS + ${BUDGET:-480}))
+    left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
+    for case in ${CASES:-cartpole turtlebot spacecraft}; do
+        want=50; [ "$case" = cartpole ] && want=170
+        t=$(left $want); [ "$t" -gt 20 ] || break
         timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
             --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts \
             --out "$out/time_to_satisfaction_${case}_gpu.json" 2>&1 | tee -a "$log"
         tail -n 3 /tmp/tts/${case}_seeds.log >>"$log" 2>/dev/null
         cp /tmp/tts/${case}_seeds/seeds.csv "$out/${case}_seeds_gpu.csv" 2>/dev/null
     done
-    timeout 90 python3 benchmarks/cost_model.py --axes updates --updates 1,16,64 \
+    t=$(left 90)
+    [ "$t" -gt 30 ] && timeout "$t" python3 benchmarks/cost_model.py --axes updates --updates 1,16,64 \
         --out "$out/cost_model_gpu.json" --plot "$out/cost_model_gpu.png" 2>&1 | tee -a "$log"
     ;;
 cost)
