@@ -15,7 +15,6 @@ from typing import Any
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
-from orbax.checkpoint import checkpoint_managers as cm
 
 __all__ = ["Checkpointer", "score"]
 
@@ -40,14 +39,15 @@ def score(meta: dict) -> float:
 
 
 class Checkpointer:
+    """The run's checkpoints: keeps the last ``keep`` and the best (by ``score``), also across
+    resumes. The pruning is ours, from the scores stored in each checkpoint's meta: orbax's own
+    BestN policy forgets the metrics of checkpoints written by an earlier process, and would then
+    delete the best one at the first save after a resume."""
+
     def __init__(self, directory, keep: int = 3):
         self.directory = os.path.abspath(os.fspath(directory))
-        policy = cm.AnyPreservationPolicy([
-            cm.LatestN(n=max(int(keep), 1)),
-            cm.BestN(get_metric_fn=lambda m: m["score"], n=1, keep_checkpoints_without_metrics=False),
-        ])
+        self.keep = max(int(keep), 1)
         options = ocp.CheckpointManagerOptions(
-            preservation_policy=policy,
             enable_async_checkpointing=False,  # a save is on disk when save() returns
             create=True,
             cleanup_tmp_directories=True,  # a run killed mid-save leaves a tmp dir: drop it
@@ -62,10 +62,21 @@ class Checkpointer:
             int(step),
             args=ocp.args.Composite(state=ocp.args.StandardSave(_leaves(state)[0]),
                                     meta=ocp.args.JsonSave(meta)),
-            metrics={"score": meta["score"]},
             force=True,
         )
         self.manager.wait_until_finished()
+        self._prune()
+
+    def _prune(self) -> None:
+        """Delete all but the last ``keep`` steps and the best step (after the new one is on disk)."""
+        steps = sorted(self.steps())
+        keep = set(steps[-self.keep:])
+        best = self.best_step()
+        if best is not None:
+            keep.add(best)
+        for s in steps:
+            if s not in keep:
+                self.manager.delete(s)
 
     def steps(self):
         return list(self.manager.all_steps())
