@@ -76,6 +76,20 @@ def tube_indices(tube: Any, state_names: Sequence[str]) -> np.ndarray:
     return np.asarray([names.index(v) for v in tube.variables])
 
 
+def tube_table(tube: Any, dt: float, num_steps: int):
+    """Per step k = 0..num_steps, at t = k dt: the tube's centre c, half-width h (rect: per
+    dimension; ball: the radius, repeated per dimension) and the centre's rate c' (central
+    differences), float32 arrays [num_steps + 1, d]."""
+    t = np.arange(int(num_steps) + 1, dtype=np.float32) * np.float32(dt)
+    a, b = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t)))
+    if tube.shape == "rect":
+        c, h = (a + b) / 2, (b - a) / 2
+    else:
+        c, h = a, np.broadcast_to(b.reshape(-1, 1), a.shape)
+    rate = np.gradient(c, float(dt), axis=0) if num_steps > 0 else np.zeros_like(c)
+    return tuple(np.asarray(v, np.float32) for v in (c, h, rate))
+
+
 class TimeAugmentation(Wrapper):
     """Appends t / t_f to the observation (the time-aware state of the paper, normalized)."""
 
@@ -321,17 +335,11 @@ class TubeStarts(Wrapper):
             raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
         if not 0.0 <= float(shrink) <= 1.0:
             raise ValueError(f"tube_starts_shrink must be in [0, 1], got {shrink}")
-        idx = tube_indices(tube, env.state_names)
-        shape = tube.shape
+        self._idx = tube_indices(tube, env.state_names).astype(np.int32)
         self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
-        self._idx = idx.astype(np.int32)
-        steps = np.arange(int(env.num_steps), dtype=np.float32) * np.float32(env.dt)
-        a, b = tube.at(jnp.asarray(steps))
-        a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
-        if shape == "rect":
-            self._centre, self._half = (a + b) / 2, (b - a) / 2
-        else:
-            self._centre, self._half = a, b.reshape(-1)
+        K = int(env.num_steps)  # starts at k0 <= K - 1
+        c, h, _ = tube_table(tube, env.dt, K)
+        self._centre, self._half = c[:K], h[:K]
 
     def reset(self, rng):
         rng = _as_raw_key(rng)

@@ -39,6 +39,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from . import buffer as rb
 from . import losses
+from envs.wrappers import tube_indices, tube_table  # noqa: F401 (tube_table: re-exported)
+
 from .networks import Actor, TwinCritic, squashed_sample
 
 AXIS = "data"
@@ -109,19 +111,6 @@ def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
     return devices[:d]
 
 
-def tube_table(tube, dt: float, num_steps: int):
-    """Per step k = 0..num_steps: the tube's centre c(k dt), half-width h (rect: per dimension;
-    ball: the radius, per dimension) and centre rate c'(k dt) (central differences), float32."""
-    t = np.arange(num_steps + 1, dtype=np.float64) * dt
-    a, b = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t, jnp.float32)))
-    if tube.shape == "rect":
-        c, h = (a + b) / 2, (b - a) / 2
-    else:
-        c, h = a, np.broadcast_to(b.reshape(-1, 1), a.shape)
-    rate = np.gradient(c, dt, axis=0) if num_steps > 0 else np.zeros_like(c)
-    return tuple(np.asarray(v, np.float32) for v in (c, np.maximum(h, 1e-6), rate))
-
-
 def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
     """Network input from an observation [x, t/t_f]: optional static scaling, optional time.
 
@@ -143,12 +132,10 @@ def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
             raise ValueError("sac.tube_features needs sac.time_aware = true (the tube features carry t)")
         if tube is None or env is None:
             raise ValueError("sac.tube_features needs the tube and the env")
-        from envs.wrappers import tube_indices
-
         idx = tube_indices(tube, env.state_names)
         K = int(env.num_steps)
         c, h, rate = tube_table(tube, float(env.dt), K)
-        table = (idx, K, c, h, rate / scale[idx])
+        table = (idx, K, c, np.maximum(h, 1e-6), rate / scale[idx])
 
     def features(obs):
         x = obs[..., :n]
