@@ -57,11 +57,15 @@ def default_configs() -> list[str]:
     return found or [str(QUICKSTART)]
 
 
+def _no_satisfaction() -> dict:
+    return {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
+            "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None}
+
+
 def first_satisfaction(metrics_csv: Path) -> dict:
     """The first metrics row with eval_satisfaction == 1 (its wall_time_s and env_steps), the last
     evaluation's satisfaction, and how many evaluations there were."""
-    out = {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
-           "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None}
+    out = _no_satisfaction()
     if not metrics_csv.is_file():
         return out
     with open(metrics_csv, newline="") as f:
@@ -105,8 +109,7 @@ def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *,
 
 def first_satisfaction_per_seed(seeds_csv: Path, seeds: Sequence[int]) -> list[dict]:
     """first_satisfaction for each seed of a vmapped run, from its seeds.csv."""
-    out = {s: {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
-               "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None} for s in seeds}
+    out = {s: _no_satisfaction() for s in seeds}
     if seeds_csv.is_file():
         with open(seeds_csv, newline="") as f:
             for row in csv.DictReader(f):
