@@ -33,6 +33,8 @@ class EnvConfig:
     tube_starts: the probability that a reset starts at a random time inside the tube instead of at
       t = 0 in the initial set (`wrappers.TubeStarts`; for training). 0 turns it off.
     tube_starts_shrink: TubeStarts draws inside the tube shrunk about its centre by this factor.
+    tube_starts_rates: TubeStarts also sets the tube variables' rates (state variables v_dot) to the
+      tube centre's rate.
     start_tube: the tube TubeStarts draws from (None: `tube`).
     auto_reset: reset to a fresh random initial state when an episode ends.
     time_feature: append t / t_f to the observation (the time-aware SAC needs it).
@@ -49,6 +51,7 @@ class EnvConfig:
     disturbance: Any = None
     tube_starts: float = 0.0
     tube_starts_shrink: float = 0.5
+    tube_starts_rates: bool = False
     start_tube: Any = None
     auto_reset: bool = True
     time_feature: bool = True

@@ -326,10 +326,14 @@ class TubeStarts(Wrapper):
     the usual one (k0 = 0, x0 in the initial set). Every trajectory that stays in the tube satisfies
     the spec, so these are states a satisfying run passes through: the agent sees the late phases
     of the task from the first episodes on, instead of only after it has learnt the early ones.
-    Training only: evaluation starts from the initial set. The state pytree is unchanged.
+    With `rates`, the rate of each tube variable v (the state variable named v_dot, e.g. the
+    cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
+    state initialization sets the whole state: a pendulum started half-way up its swing then has
+    the swing's speed. Training only: evaluation starts from the initial set. The state pytree is
+    unchanged.
     """
 
-    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5):
+    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False):
         super().__init__(env)
         if not 0.0 <= float(prob) <= 1.0:
             raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
@@ -338,8 +342,15 @@ class TubeStarts(Wrapper):
         self._idx = tube_indices(tube, env.state_names).astype(np.int32)
         self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
         K = int(env.num_steps)  # starts at k0 <= K - 1
-        c, h, _ = tube_table(tube, env.dt, K)
+        c, h, rate = tube_table(tube, env.dt, K)
         self._centre, self._half = c[:K], h[:K]
+        names = tuple(env.state_names)
+        pairs = [(names.index(f"{v}_dot"), i) for i, v in enumerate(tube.variables) if f"{v}_dot" in names]
+        if rates and not pairs:
+            raise ValueError(f"tube_starts_rates: the state {names} has no rate variable (named v_dot) "
+                             f"of the tube's variables {tuple(tube.variables)}")
+        self._rate_idx = np.asarray([p[0] for p in pairs] if rates else [], np.int32)
+        self._rate = rate[:K][:, [p[1] for p in pairs]] if rates else np.zeros((K, 0), np.float32)
 
     def reset(self, rng):
         rng = _as_raw_key(rng)
@@ -358,6 +369,8 @@ class TubeStarts(Wrapper):
             v = v / jnp.maximum(jnp.linalg.norm(v), 1e-12)
             z = c + self.shrink * h * jax.random.uniform(k_rad) ** (1.0 / d) * v
         x = state.obs.at[self._idx].set(z)
+        if self._rate_idx.size:
+            x = x.at[self._rate_idx].set(jnp.asarray(self._rate)[k0])
         started = self.env.replace_physical_state(state, x)
         info = dict(started.info)
         info["step"] = k0.astype(state.info["step"].dtype)

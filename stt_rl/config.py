@@ -146,6 +146,9 @@ class SACConfig:
     initial set. Evaluation always starts from the initial set. 0 turns it off."""
     tube_starts_shrink: float = 0.5
     """Tube starts are drawn inside the tube shrunk about its centre by this factor."""
+    tube_starts_rates: bool = False
+    """Tube starts also set the rate of each tube variable v (the state variable v_dot) to the tube
+    centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0

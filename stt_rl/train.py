@@ -94,6 +94,8 @@ def spec_of(cfg):
         return stl.spec_from_dict({k: v for k, v in d.items() if v is not None}, text=cfg.spec.formula)
     if not cfg.spec.path:
         raise config_mod.ConfigError("the config needs a spec: spec.path (a spec TOML) or spec.formula")
+    if not os.path.isfile(cfg.spec.path):
+        raise config_mod.ConfigError(f"spec.path: no such file: {cfg.spec.path}")
     return load_spec(cfg.spec.path)
 
 
@@ -104,6 +106,8 @@ def _tube(cfg, spec, run_dir):
     if saved and os.path.exists(saved):
         return tubes.load(saved)  # resume/evaluate: exactly the tube the run trained on
     if cfg.tube.path:
+        if not os.path.isfile(cfg.tube.path):
+            raise config_mod.ConfigError(f"tube.path: no such file: {cfg.tube.path}")
         tube = tubes.load(cfg.tube.path)
     else:
         import envs
@@ -141,6 +145,9 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
     env = reward.wrap(envs.make(cfg.env.name, backend=cfg.env.backend, **kw), cfg.reward, spec,
                       cfg.spec.until)
     train_env = env
+    if cfg.sac.tube_starts_rates and not cfg.sac.tube_starts > 0:
+        raise config_mod.ConfigError("sac.tube_starts_rates = true needs sac.tube_starts > 0 (it sets the "
+                                     "rates of the tube starts)")
     if cfg.sac.tube_starts > 0:
         if cfg.reward.kind == "sparse":
             raise config_mod.ConfigError(
@@ -148,7 +155,8 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
                 "episode from t = 0")
         try:
             starts = envs.make(cfg.env.name, backend=cfg.env.backend, tube_starts=cfg.sac.tube_starts,
-                               tube_starts_shrink=cfg.sac.tube_starts_shrink, start_tube=tube, **kw)
+                               tube_starts_shrink=cfg.sac.tube_starts_shrink,
+                               tube_starts_rates=cfg.sac.tube_starts_rates, start_tube=tube, **kw)
         except ValueError as e:
             raise config_mod.ConfigError(f"sac.tube_starts: {e}") from None
         train_env = reward.wrap(starts, cfg.reward, spec, cfg.spec.until)
@@ -373,7 +381,20 @@ def main(argv=None) -> int:
     except config_mod.ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
         return 2
-    result = train(cfg, run_dir, resume=bool(a.resume))
+    from stt_rl.stl.errors import SpecError
+    from stt_rl.tubes.tube import TubeInfeasibleError, TubeTimeoutError
+
+    try:
+        result = train(cfg, run_dir, resume=bool(a.resume))
+    except config_mod.ConfigError as e:
+        print(f"config error: {e}", file=sys.stderr)
+        return 2
+    except SpecError as e:
+        print(f"spec error: {e}", file=sys.stderr)
+        return 2
+    except (TubeInfeasibleError, TubeTimeoutError) as e:
+        print(f"tube error: {e}", file=sys.stderr)
+        return 2
     if not a.no_eval and jax.process_index() == 0:
         from stt_rl.evaluate import evaluate_run
         s = evaluate_run(run_dir, figures=cfg.run.figures)

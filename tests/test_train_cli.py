@@ -118,3 +118,14 @@ def test_cli_errors(tmp_path):
     r = subprocess.run([sys.executable, "-m", "stt_rl.train", "experiments/quickstart.toml", "sac.nope=1"],
                        env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "valid keys of [sac]" in r.stderr
+
+
+@pytest.mark.parametrize("override, message", [
+    ("tube.path=nope.json", "config error: tube.path: no such file: nope.json"),
+    ("sac.tube_starts_rates=true", "config error: sac.tube_starts_rates = true needs sac.tube_starts > 0"),
+])
+def test_cli_errors_found_while_building_the_run(tmp_path, capsys, override, message):
+    from stt_rl.train import main
+
+    assert main(["experiments/quickstart.toml", override, f"run.out_dir={tmp_path / 'run'}"]) == 2
+    assert message in capsys.readouterr().err

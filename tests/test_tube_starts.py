@@ -134,3 +134,32 @@ def test_train_task_uses_tube_starts_and_evaluation_does_not(tmp_path):
     with pytest.raises(C.ConfigError, match="tube_starts"):
         build_task(C.load("experiments/quickstart.toml", ["sac.tube_starts=0.5", "reward.kind=sparse"]),
                    str(tmp_path / "sparse"))
+
+
+def test_rates_start_at_the_tube_centres_rate():
+    base = envs.make("cartpole", auto_reset=False)
+    tube = _rect_tube(base.horizon)
+    env = envs.make("cartpole", tube=tube, tube_starts=1.0, tube_starts_rates=True, auto_reset=False)
+    s = _resets(env)
+    k = np.asarray(s.info["step"])
+    obs = np.asarray(s.obs)
+    # reference: the centre's rate by central differences of tube.at on the step grid
+    dt = np.float32(base.dt)
+    t = np.arange(base.num_steps + 1, dtype=np.float32) * dt
+    lo, hi = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t)))
+    rate = np.gradient((lo + hi) / 2, float(dt), axis=0)
+    np.testing.assert_allclose(obs[:, 1], rate[k, 0], rtol=1e-4, atol=1e-4)  # x_dot <- c_x'
+    np.testing.assert_allclose(obs[:, 3], rate[k, 1], rtol=1e-4, atol=1e-4)  # theta_dot <- c_theta'
+    # positions still inside the shrunk tube at t0
+    c, h = ((lo + hi) / 2)[k], ((hi - lo) / 2)[k]
+    assert np.all(np.abs(obs[:, [0, 2]] - c) <= 0.5 * h + 1e-4)
+
+
+def test_rates_need_rate_variables_and_tube_starts(tmp_path):
+    base = envs.make("turtlebot", auto_reset=False)
+    with pytest.raises(ValueError, match="no rate variable"):
+        envs.make("turtlebot", tube=_ball_tube(base.horizon), tube_starts=1.0, tube_starts_rates=True)
+    from stt_rl.train import build_task
+    with pytest.raises(C.ConfigError, match="tube_starts_rates"):
+        build_task(C.load("experiments/quickstart.toml", ["sac.tube_starts_rates=true", f"run.out_dir={tmp_path}"]),
+                   str(tmp_path))

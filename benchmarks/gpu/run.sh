@@ -5,8 +5,11 @@
 #       envs:   env throughput 1k-1M (analytic) and 1k-64k (MJX), then SAC throughput
 #       cost:   the cost model (benchmarks/cost_model.py) at GPU sizes
 #       cartpole: time to satisfaction of the cart-pole, seeds 0-2
-#       all:    time to satisfaction of the three case studies, seeds 0-2 vmapped in one process
-#               each (--vmap-seeds), then the cost model's updates-per-step axis and ceilings
+#       all:    time to satisfaction of the case studies in CASES (default all three), seeds 0-2
+#               vmapped in one process each (--vmap-seeds), then the cost model's COST_AXES
+#               (default: updates per step) and ceilings
+#       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
+#               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
 set -u
 phase=${1:?phase: tts, envs, cost or cartpole}
@@ -41,7 +44,7 @@ all)
     deadline=$((SECONDS + ${BUDGET:-480}))
     left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
     for case in ${CASES:-cartpole turtlebot spacecraft}; do
-        want=50; [ "$case" = cartpole ] && want=170
+        want=${WANT:-80}; [ "$case" = cartpole ] && want=170
         t=$(left $want); [ "$t" -gt 20 ] || break
         timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
             --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts \
@@ -50,8 +53,21 @@ all)
         cp /tmp/tts/${case}_seeds/seeds.csv "$out/${case}_seeds_gpu.csv" 2>/dev/null
     done
     t=$(left 90)
-    [ "$t" -gt 30 ] && timeout "$t" python3 benchmarks/cost_model.py --axes updates --updates 1,16,64 \
+    [ "$t" -gt 30 ] && [ "${COST_AXES:-updates}" != none ] && timeout "$t" python3 benchmarks/cost_model.py --axes "${COST_AXES:-updates}" --updates 1,4,16,64 \
         --out "$out/cost_model_gpu.json" --plot "$out/cost_model_gpu.png" 2>&1 | tee -a "$log"
+    ;;
+sweep)
+    deadline=$((SECONDS + ${BUDGET:-300}))
+    left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
+    case=${SWEEP_CASE:-spacecraft}
+    for point in ${SWEEP_POINTS:-16:8 256:8 1024:8 64:2 64:32}; do
+        n=${point%%:*}; u=${point##*:}
+        t=$(left 45); [ "$t" -gt 20 ] || break
+        timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
+            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" \
+            --override sac.num_envs=$n --override sac.updates_per_step=$u --runs-dir /tmp/sweep_${n}_$u \
+            --out "$out/tts_sweep_${case}_n${n}_u${u}_gpu.json" 2>&1 | tee -a "$log"
+    done
     ;;
 cost)
     timeout 560 python3 benchmarks/cost_model.py --out "$out/cost_model_gpu.json" \
