@@ -140,6 +140,10 @@ class SACConfig:
     tube_features: bool = False
     """Also feed the networks the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube centre's
     rate c_i'(t), per tube dimension: functions of [x, t], in the tube's coordinates."""
+    tube_lookahead: tuple[float, ...] = ()
+    """With tube_features: also the centre's move ahead, (c_i(t + d) - c_i(t)) / h_i(t) for each
+    d (seconds) here, clipped at the horizon: where the tube goes next, as a tracking controller's
+    preview of its reference (still a function of t alone)."""
     tube_starts: float = 0.0
     """Probability that a training episode starts at a random time t0, inside the tube at t0
     (reference state initialization; ``envs.wrappers.TubeStarts``), instead of at t = 0 in the

@@ -58,3 +58,28 @@ def test_ball_tube_table_and_errors():
         make_features(CFG, ENV.observation_size)
     plain = make_features(dataclasses.replace(CFG, tube_features=False), ENV.observation_size)
     assert plain(jnp.zeros(5)).shape == (5,)
+
+
+LOOK = dataclasses.replace(CFG, tube_lookahead=(0.1, 1.0))
+FEAT_LOOK = make_features(LOOK, ENV.observation_size, RECT, ENV)
+
+
+@given(k=st.integers(0, ENV.num_steps), x=st.lists(st.floats(-3, 3), min_size=4, max_size=4))
+def test_lookahead_is_the_centres_move_ahead_over_the_half_width(k, x):
+    obs = np.asarray(x + [k * ENV.dt / ENV.horizon], np.float32)
+    f = np.asarray(FEAT_LOOK(jnp.asarray(obs)))
+    assert f.shape == (5 + 2 + 2 + 2 * 2,)
+    np.testing.assert_allclose(f[:9], np.asarray(FEAT(jnp.asarray(obs))), rtol=1e-6, atol=1e-6)
+    lo, hi = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(k * ENV.dt, jnp.float32)))
+    for j, d in enumerate((0.1, 1.0)):
+        ka = min(k + int(round(d / ENV.dt)), ENV.num_steps)  # clipped at the horizon
+        la, ha = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(ka * ENV.dt, jnp.float32)))
+        want = ((la + ha) / 2 - (lo + hi) / 2) / ((hi - lo) / 2)
+        np.testing.assert_allclose(f[9 + 2 * j: 11 + 2 * j], np.clip(want, -10, 10), rtol=1e-4, atol=1e-4)
+
+
+def test_lookahead_errors():
+    with pytest.raises(ValueError, match="needs sac.tube_features"):
+        make_features(dataclasses.replace(LOOK, tube_features=False), ENV.observation_size, RECT, ENV)
+    with pytest.raises(ValueError, match="> 0"):
+        make_features(dataclasses.replace(LOOK, tube_lookahead=(0.0,)), ENV.observation_size, RECT, ENV)

@@ -117,8 +117,9 @@ def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
     With ``cfg.tube_features`` (needs the tube and the env, for its state names, dt and steps) the
     input also holds, per tube dimension i, the normalized tube error e_i = (x_i - c_i(t)) / h_i(t)
     (the analytic STT controller's e; |e_i| < 1 inside a rect tube) and the centre's rate
-    c_i'(t) / obs_scale_i. Both are functions of [x, t]: the policy still sees only the state and
-    the time, in coordinates of the tube.
+    c_i'(t) / obs_scale_i, and for each d in ``cfg.tube_lookahead`` the centre's move ahead
+    (c_i(t + d) - c_i(t)) / h_i(t). All are functions of [x, t]: the policy still sees only the
+    state and the time, in coordinates of the tube.
     """
     n = obs_size - 1
     off = np.zeros(n, np.float32) if not cfg.obs_offset else np.asarray(cfg.obs_offset, np.float32)
@@ -135,7 +136,17 @@ def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
         idx = tube_indices(tube, env.state_names)
         K = int(env.num_steps)
         c, h, rate = tube_table(tube, float(env.dt), K)
-        table = (idx, K, c, np.maximum(h, 1e-6), rate / scale[idx])
+        h = np.maximum(h, 1e-6)
+        ahead = []
+        for d in getattr(cfg, "tube_lookahead", ()) or ():
+            if not float(d) > 0:
+                raise ValueError(f"sac.tube_lookahead: each entry is a time ahead in seconds > 0, got {d}")
+            j = np.minimum(np.arange(K + 1) + int(round(float(d) / float(env.dt))), K)
+            ahead.append((c[j] - c) / h)
+        ahead = np.concatenate(ahead, -1) if ahead else np.zeros((K + 1, 0), np.float32)
+        table = (idx, K, c, h, rate / scale[idx], ahead.astype(np.float32))
+    elif getattr(cfg, "tube_lookahead", ()):
+        raise ValueError("sac.tube_lookahead needs sac.tube_features = true")
 
     def features(obs):
         x = obs[..., :n]
@@ -145,10 +156,12 @@ def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
             return x
         parts = [x, obs[..., n:]]
         if table is not None:
-            idx, K, c, h, rate = table
+            idx, K, c, h, rate, ahead = table
             k = jnp.clip(jnp.round(obs[..., n] * K).astype(jnp.int32), 0, K)
             e = (obs[..., idx] - jnp.asarray(c)[k]) / jnp.asarray(h)[k]
             parts += [jnp.clip(e, -10.0, 10.0), jnp.asarray(rate)[k]]
+            if ahead.shape[-1]:
+                parts.append(jnp.clip(jnp.asarray(ahead)[k], -10.0, 10.0))
         return jnp.concatenate(parts, axis=-1)
 
     return features
