@@ -11,7 +11,9 @@ STATE_NAMES = ("w1", "w2", "w3")
 # One RK4 step of 0.1 s is within 1e-4 relative of the exact flow: measured against solve_ivp
 # (DOP853, rtol 1e-12) in float64 over |w_i| <= 5 rad/s, ||u|| <= 700: worst error 8e-6 of ||w||
 # and 4e-5 of the step's increment (2 sub-steps: 3e-7, 2e-6).
-DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 4}
+# MJX: MuJoCo's RK4 at the same dt is the same classical RK4 step, equal to the analytic one to float32
+# rounding (1e-6 over 200 random-input steps), so one MuJoCo step per env step (4 cost 4x, no gain).
+DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 1}
 
 
 def derivative(w, u, *, J):

@@ -1,7 +1,9 @@
 """MJX backends against the analytic models on the same input sequences.
 
-Tolerances: cart-pole and spacecraft are the same rigid-body ODEs (MuJoCo RK4 at dt/4 vs our RK4),
-so they agree to float32 rounding: 1e-3 absolute over 30 steps (measured ~3e-6).
+Tolerances: cart-pole and spacecraft are the same rigid-body ODEs and, by default, the same
+classical RK4 step (MuJoCo's RK4 at dt vs ours), so they agree to float32 rounding: 1e-4 absolute
+over 200 random-input steps (measured 1e-6 and 2.5e-5). With 4 MuJoCo sub-steps of dt/4 they
+still agree to 1e-3 over 30 steps.
 The wheeled robot moves through wheel-ground contact: from rest and at every input change its
 wheels need time to spin the chassis up (|a| <= mu g = 15 m/s^2, servo lag), and the contact is
 soft, so it is compared on a smooth input (v ramps to 2 m/s, omega to 0.5 rad/s) with a tolerance
@@ -43,8 +45,10 @@ def _compare(name, acts, **kw):
 def test_mjx_matches_analytic_rigid(name):
     rng = np.random.default_rng(0)
     m = envs.dynamics(name).action_size
-    acts = jnp.asarray(rng.uniform(-1, 1, (30, m)).astype(np.float32))
+    acts = jnp.asarray(rng.uniform(-1, 1, (200, m)).astype(np.float32))
     ta, tm = _compare(name, acts)
+    assert np.max(np.abs(ta - tm)) < 1e-4, np.max(np.abs(ta - tm), axis=0)
+    ta, tm = _compare(name, acts[:30], substeps=4)
     assert np.max(np.abs(ta - tm)) < 1e-3, np.max(np.abs(ta - tm), axis=0)
 
 
