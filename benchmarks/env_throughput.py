@@ -109,7 +109,7 @@ def machine():
         load = os.getloadavg()
     except OSError:
         load = None
-    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__, "device": str(jax.devices()[0]),
+    return {"cpu": cpu, "cores": os.cpu_count(), "jax": jax.__version__, "device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
             "platform": platform.platform(), "loadavg_at_start": load}
 
 

@@ -8,6 +8,8 @@
 #       all:    time to satisfaction of the case studies in CASES (default all three), seeds 0-2
 #               vmapped in one process each (--vmap-seeds), then the cost model's COST_AXES
 #               (default: updates per step) and ceilings
+#       variants: cart-pole training variants (VARIANTS: ';'-separated override lists) side by side on
+#               the one GPU, 3 seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
 #               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
@@ -68,6 +70,23 @@ sweep)
             --override sac.num_envs=$n --override sac.updates_per_step=$u --runs-dir /tmp/sweep_${n}_$u \
             --out "$out/tts_sweep_${case}_n${n}_u${u}_gpu.json" 2>&1 | tee -a "$log"
     done
+    ;;
+variants)
+    IFS=';' read -ra vs <<<"${VARIANTS:?VARIANTS: ';'-separated override lists}"
+    i=0
+    for v in "${vs[@]}"; do
+        d=/tmp/variants/v$i; mkdir -p "$d"; echo "v$i: $v" | tee -a "$log"
+        # shellcheck disable=SC2086
+        timeout "${BUDGET:-380}" python3 -m stt_rl.train experiments/cartpole.toml $v sac.num_seeds=3 \
+            run.out_dir="$d/run" run.figures=false run.tensorboard=false run.stop_at_satisfaction=true \
+            --no-eval >"$d/log.txt" 2>&1 &
+        i=$((i + 1))
+    done
+    copy() { for j in $(seq 0 $((i - 1))); do for f in metrics.csv seeds.csv; do
+        cp /tmp/variants/v$j/run/$f "$out/v${j}_$f" 2>/dev/null; done
+        tail -n 5 /tmp/variants/v$j/log.txt >"$out/v${j}_log_tail.txt" 2>/dev/null; done; }
+    while [ -n "$(jobs -r)" ]; do sleep 20; copy; done
+    copy
     ;;
 cost)
     timeout 560 python3 benchmarks/cost_model.py --out "$out/cost_model_gpu.json" \
