@@ -31,14 +31,17 @@ def _resets(env, seed=0):
     return jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(seed), B))
 
 
-@pytest.mark.parametrize("shrink", [0.5, 1.0])
-def test_rect_starts_lie_in_the_shrunk_tube_at_their_time(shrink):
+def _cartpole_starts(**kw):
+    """(base env, tube, start steps k, start observations) of B cart-pole resets with tube starts."""
     base = envs.make("cartpole", auto_reset=False)
     tube = _rect_tube(base.horizon)
-    env = envs.make("cartpole", tube=tube, tube_starts=0.6, tube_starts_shrink=shrink, auto_reset=False)
-    s = _resets(env)
-    k = np.asarray(s.info["step"])
-    obs = np.asarray(s.obs)
+    s = _resets(envs.make("cartpole", tube=tube, auto_reset=False, **kw))
+    return base, tube, np.asarray(s.info["step"]), np.asarray(s.obs)
+
+
+@pytest.mark.parametrize("shrink", [0.5, 1.0])
+def test_rect_starts_lie_in_the_shrunk_tube_at_their_time(shrink):
+    base, tube, k, obs = _cartpole_starts(tube_starts=0.6, tube_starts_shrink=shrink)
     moved = k > 0
     # the share of tube starts is the probability (binomial, 2048 draws: 5 sigma is about 0.055)
     assert abs(moved.mean() - 0.6) < 0.06
@@ -137,12 +140,7 @@ def test_train_task_uses_tube_starts_and_evaluation_does_not(tmp_path):
 
 
 def test_rates_start_at_the_tube_centres_rate():
-    base = envs.make("cartpole", auto_reset=False)
-    tube = _rect_tube(base.horizon)
-    env = envs.make("cartpole", tube=tube, tube_starts=1.0, tube_starts_rates=True, auto_reset=False)
-    s = _resets(env)
-    k = np.asarray(s.info["step"])
-    obs = np.asarray(s.obs)
+    base, tube, k, obs = _cartpole_starts(tube_starts=1.0, tube_starts_rates=True)
     # reference: the centre's rate by central differences of tube.at on the step grid
     dt = np.float32(base.dt)
     t = np.arange(base.num_steps + 1, dtype=np.float32) * dt
