@@ -74,7 +74,7 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
         if start_tube is None:
             raise ValueError("tube_starts > 0 needs a tube (tube= or start_tube=) to draw the starts from")
         env = wrappers.TubeStarts(env, start_tube, cfg.tube_starts, cfg.tube_starts_shrink,
-                                  cfg.tube_starts_rates)
+                                  cfg.tube_starts_rates, cfg.tube_starts_window)
     if cfg.tube is not None:
         env = wrappers.TubeReward(env, cfg.tube, cfg.reward_gains, cfg.reward_at, cfg.tube_evaluate)
     if cfg.time_feature:
@@ -91,7 +91,7 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
 def make(name: str, backend: str = "analytic", *, num_envs: int | None = None, **overrides):
     """`name` in NAMES, `backend` in BACKENDS; `overrides` are fields of the env's config class
     (dt, horizon, initial, substeps, tube, reward_gains, reward_at, disturbance, tube_starts,
-    tube_starts_shrink, tube_starts_rates, start_tube, auto_reset, time_feature, and model parameters). Returns the
+    tube_starts_shrink, tube_starts_rates, tube_starts_window, start_tube, auto_reset, time_feature, and model parameters). Returns the
     wrapped brax Env: one environment, or with num_envs a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions)."""
     cfg = config(name, **overrides)
     return wrap(dynamics(name, backend, _config=cfg), cfg, num_envs)

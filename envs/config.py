@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Sequence
 
 
 def _box(**kw):
@@ -33,6 +33,7 @@ class EnvConfig:
     tube_starts: the probability that a reset starts at a random time inside the tube instead of at
       t = 0 in the initial set (`wrappers.TubeStarts`; for training). 0 turns it off.
     tube_starts_shrink: TubeStarts draws inside the tube shrunk about its centre by this factor.
+    tube_starts_window: (a, b) seconds: TubeStarts draws its start times there (empty: anywhere).
     tube_starts_rates: TubeStarts also sets the tube variables' rates (state variables v_dot) to the
       tube centre's rate.
     start_tube: the tube TubeStarts draws from (None: `tube`).
@@ -52,6 +53,7 @@ class EnvConfig:
     tube_starts: float = 0.0
     tube_starts_shrink: float = 0.5
     tube_starts_rates: bool = False
+    tube_starts_window: Sequence[float] = ()
     start_tube: Any = None
     auto_reset: bool = True
     time_feature: bool = True

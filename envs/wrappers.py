@@ -15,6 +15,7 @@ where it resets with one `lax.cond` per batch instead of a select per environmen
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any, Mapping, Sequence
 
 import jax
@@ -329,11 +330,13 @@ class TubeStarts(Wrapper):
     With `rates`, the rate of each tube variable v (the state variable named v_dot, e.g. the
     cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
     state initialization sets the whole state: a pendulum started half-way up its swing then has
-    the swing's speed. Training only: evaluation starts from the initial set. The state pytree is
+    the swing's speed. `window` = (a, b) seconds draws t0 in [a, b] instead of over the whole
+    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the initial set. The state pytree is
     unchanged.
     """
 
-    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False):
+    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False,
+                 window: Sequence[float] = ()):
         super().__init__(env)
         if not 0.0 <= float(prob) <= 1.0:
             raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
@@ -344,6 +347,15 @@ class TubeStarts(Wrapper):
         K = int(env.num_steps)  # starts at k0 <= K - 1
         c, h, rate = tube_table(tube, env.dt, K)
         self._centre, self._half = c[:K], h[:K]
+        self._k_range = (1, max(K, 2))  # k0 in [lo, hi)
+        if len(window):
+            if len(window) != 2 or not 0.0 <= float(window[0]) < float(window[1]):
+                raise ValueError(f"tube_starts_window must be [a, b] seconds with 0 <= a < b, got {list(window)}")
+            lo = max(1, int(math.ceil(float(window[0]) / float(env.dt) - 1e-9)))
+            hi = min(K - 1, int(math.floor(float(window[1]) / float(env.dt) + 1e-9)))
+            if hi < lo:
+                raise ValueError(f"tube_starts_window {list(window)} holds no step in [dt, t_f - dt]")
+            self._k_range = (lo, hi + 1)
         names = tuple(env.state_names)
         pairs = [(names.index(f"{v}_dot"), i) for i, v in enumerate(tube.variables) if f"{v}_dot" in names]
         if rates and not pairs:
@@ -357,7 +369,7 @@ class TubeStarts(Wrapper):
         rng, k_use, k_step, k_x = jax.random.split(rng, 4)
         state = self.env.reset(rng)
         K = self._centre.shape[0]
-        k0 = jax.random.randint(k_step, (), 1, max(K, 2))
+        k0 = jax.random.randint(k_step, (), *self._k_range)
         use = (jax.random.uniform(k_use) < self.prob) & (K > 1)
         c, h = jnp.asarray(self._centre)[k0], jnp.asarray(self._half)[k0]
         d = self._idx.shape[0]

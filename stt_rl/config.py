@@ -153,6 +153,8 @@ class SACConfig:
     tube_starts_rates: bool = False
     """Tube starts also set the rate of each tube variable v (the state variable v_dot) to the tube
     centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
+    tube_starts_window: tuple[float, ...] = ()
+    """[a, b] seconds: tube starts draw their time t0 in [a, b] (empty: anywhere in the horizon)."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0

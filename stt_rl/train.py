@@ -145,9 +145,9 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
     env = reward.wrap(envs.make(cfg.env.name, backend=cfg.env.backend, **kw), cfg.reward, spec,
                       cfg.spec.until)
     train_env = env
-    if cfg.sac.tube_starts_rates and not cfg.sac.tube_starts > 0:
-        raise config_mod.ConfigError("sac.tube_starts_rates = true needs sac.tube_starts > 0 (it sets the "
-                                     "rates of the tube starts)")
+    for key, on in (("tube_starts_rates", cfg.sac.tube_starts_rates), ("tube_starts_window", cfg.sac.tube_starts_window)):
+        if on and not cfg.sac.tube_starts > 0:
+            raise config_mod.ConfigError(f"sac.{key} needs sac.tube_starts > 0 (it shapes the tube starts)")
     if cfg.sac.tube_starts > 0:
         if cfg.reward.kind == "sparse":
             raise config_mod.ConfigError(
@@ -156,7 +156,8 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
         try:
             starts = envs.make(cfg.env.name, backend=cfg.env.backend, tube_starts=cfg.sac.tube_starts,
                                tube_starts_shrink=cfg.sac.tube_starts_shrink,
-                               tube_starts_rates=cfg.sac.tube_starts_rates, start_tube=tube, **kw)
+                               tube_starts_rates=cfg.sac.tube_starts_rates,
+                               tube_starts_window=cfg.sac.tube_starts_window, start_tube=tube, **kw)
         except ValueError as e:
             raise config_mod.ConfigError(f"sac.tube_starts: {e}") from None
         train_env = reward.wrap(starts, cfg.reward, spec, cfg.spec.until)

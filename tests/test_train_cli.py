@@ -122,7 +122,8 @@ def test_cli_errors(tmp_path):
 
 @pytest.mark.parametrize("override, message", [
     ("tube.path=nope.json", "config error: tube.path: no such file: nope.json"),
-    ("sac.tube_starts_rates=true", "config error: sac.tube_starts_rates = true needs sac.tube_starts > 0"),
+    ("sac.tube_starts_rates=true", "config error: sac.tube_starts_rates needs sac.tube_starts > 0"),
+    ("sac.tube_starts_window=[0.0,2.0]", "config error: sac.tube_starts_window needs sac.tube_starts > 0"),
 ])
 def test_cli_errors_found_while_building_the_run(tmp_path, capsys, override, message):
     from stt_rl.train import main

@@ -161,3 +161,14 @@ def test_rates_need_rate_variables_and_tube_starts(tmp_path):
     with pytest.raises(C.ConfigError, match="tube_starts_rates"):
         build_task(C.load("experiments/quickstart.toml", ["sac.tube_starts_rates=true", f"run.out_dir={tmp_path}"]),
                    str(tmp_path))
+
+
+def test_window_draws_the_start_times_inside_it():
+    base, tube, k, obs = _cartpole_starts(tube_starts=1.0, tube_starts_window=(0.5, 2.0))
+    t0 = k * base.dt
+    assert t0.min() >= 0.5 - 1e-6 and t0.max() <= 2.0 + 1e-6
+    # uniform over the window's 76 steps: both ends are drawn
+    assert t0.min() < 0.55 and t0.max() > 1.95
+    for bad in ((2.0, 1.0), (-1.0, 1.0), (1.0,), (0.0, 0.001)):
+        with pytest.raises(ValueError, match="tube_starts_window"):
+            envs.make("cartpole", tube=tube, tube_starts=1.0, tube_starts_window=bad)
