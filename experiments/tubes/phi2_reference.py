@@ -131,24 +131,35 @@ def tracking_gain(Q=Q_TRACK, R=R_TRACK):
     return (B.T @ P)[0] / R
 
 
-def reference(moves=MOVES, t_switch=T_SWITCH, n=N_STEPS):
+def bang_bang_swing():
+    """phi2_swingup's swing-up law, (k, s) -> F: its bang-bang forces for sum(SWING) steps, then its
+    LQR catch (regulating to 0 once |theta| < 0.6 rad, coasting before)."""
+    K0 = _lqr()
+    bounds = np.cumsum([n_ for n_, _ in SWING])
+
+    def law(k, s):
+        i = int(np.searchsorted(bounds, k, side="right"))
+        if i < len(SWING):
+            return SWING[i][1]
+        return float(np.clip(-K0 @ s, -F_MAX, F_MAX)) if abs(s[2]) < 0.6 else 0.0
+
+    return law
+
+
+def reference(moves=MOVES, t_switch=T_SWITCH, n=N_STEPS, swing=None):
     """The full-horizon reference from the hanging rest state: (t [n+1], states [n+1, 4], forces [n]).
 
-    Steps 0..sum(SWING): phi2_swingup's bang-bang forces; then its LQR catch (regulating to 0 once
-    |theta| < 0.6 rad, coasting before) until t_switch; then F = F_ff - K (s - s_target(t)) with the
-    tracking gain. F is clipped to +-F_MAX throughout. Identical to phi2_swingup.reference() up to
-    t_switch (no move starts before it)."""
-    K0, Kt = _lqr(), tracking_gain()
-    bounds = np.cumsum([n_ for n_, _ in SWING])
+    Until t_switch the swing-up law `swing()` (default `bang_bang_swing`: identical to
+    phi2_swingup.reference() up to t_switch); then F = F_ff - K (s - s_target(t)) with the tracking
+    gain (no move starts before t_switch). F is clipped to +-F_MAX throughout."""
+    Kt = tracking_gain()
+    law = (swing or bang_bang_swing)()
     s = np.array([0.0, 0.0, math.pi, 0.0])
     S, F = [s], []
     for k in range(n):
         t = k * DT
-        i = int(np.searchsorted(bounds, k, side="right"))
-        if i < len(SWING):
-            f = SWING[i][1]
-        elif t < t_switch - 1e-9:
-            f = float(np.clip(-K0 @ s, -F_MAX, F_MAX)) if abs(s[2]) < 0.6 else 0.0
+        if t < t_switch - 1e-9:
+            f = float(np.clip(law(k, s), -F_MAX, F_MAX))
         else:
             r, ff = target(t, moves)
             f = float(np.clip(ff - Kt @ (s - r), -F_MAX, F_MAX))
@@ -212,12 +223,12 @@ def phi2_robustness(states):
 
 # --------------------------------------------------------------------------- strengthened spec
 
-def _windows(t, x, th):
-    """(a, b) windows in seconds: [k SPAN_UP, (k+1) SPAN_UP] on [0, T_UP] (as phi2_swingup.py); after,
+def _windows(t, x, th, t_up=T_UP):
+    """(a, b) windows in seconds: [k SPAN_UP, (k+1) SPAN_UP] on [0, t_up] (as phi2_swingup.py); after,
     runs of samples of at most SPAN s within which the reference moves <= MAX_X_RANGE in x and
     <= MAX_TH_RANGE in theta."""
-    out = [(k * SPAN_UP, (k + 1) * SPAN_UP) for k in range(int(round(T_UP / SPAN_UP)))]
-    a, n, step = int(round(T_UP / DT)), len(t) - 1, int(round(SPAN / DT))
+    out = [(k * SPAN_UP, (k + 1) * SPAN_UP) for k in range(int(round(t_up / SPAN_UP)))]
+    a, n, step = int(round(t_up / DT)), len(t) - 1, int(round(SPAN / DT))
     while a < n:
         b = a + 1
         while (b < min(a + step, n) and np.ptp(x[a:b + 2]) <= MAX_X_RANGE
@@ -228,12 +239,12 @@ def _windows(t, x, th):
     return out
 
 
-def strengthened_formula(t, x, th):
+def strengthened_formula(t, x, th, t_up=T_UP):
     """phi2 & the band windows (theta and x in the reference's range over [a, b] +- the widths)."""
     parts = ["G[0,20](-6 <= x <= 6) & G[5,20](abs(theta) <= 15 deg) & G[10,12](4 <= x <= 5) "
              "& G[18,20](-4 <= x <= -3)"]
-    for a, b in _windows(t, x, th):
-        w_th, w_x = (W_TH_UP, W_X_UP) if a < T_UP - 1e-9 else (W_TH, W_X)
+    for a, b in _windows(t, x, th, t_up):
+        w_th, w_x = (W_TH_UP, W_X_UP) if a < t_up - 1e-9 else (W_TH, W_X)
         m = (t >= a - 1e-9) & (t <= b + 1e-9)
         parts.append(f"G[{a:g},{b:g}]({th[m].min() - w_th:.3f} <= theta <= {th[m].max() + w_th:.3f})")
         parts.append(f"G[{a:g},{b:g}]({x[m].min() - w_x:.3f} <= x <= {x[m].max() + w_x:.3f})")
@@ -249,19 +260,25 @@ def inside(tube, t, x, th):
 
 # --------------------------------------------------------------------------- build
 
-def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.join(HERE, "phi2_reference.png")):
+def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.join(HERE, "phi2_reference.png"),
+          *, swing=None, moves=MOVES, t_switch=T_SWITCH, t_up=T_UP, theta_bounds=(-1.0, 4.0),
+          script="experiments/tubes/phi2_reference.py"):
+    """Reference, trackability check, strengthened spec, LP, certificate; `swing`, `moves`,
+    `t_switch` and `t_up` as in reference() and _windows(), `theta_bounds` the LP's box for theta
+    (the defaults: this script's tube)."""
     from stt_rl import tubes
     from stt_rl.tubes.plot import plot_tube
 
     t0 = time.perf_counter()
-    t, S, F = reference()
-    sw = swingup.reference(horizon=T_SWITCH)
-    assert np.allclose(S[:len(sw), [0, 2]], sw[:, 1:]), "the swing-up differs from phi2_swingup.reference()"
+    t, S, F = reference(moves, t_switch, swing=swing)
+    if swing is None:
+        sw = swingup.reference(horizon=t_switch)
+        assert np.allclose(S[:len(sw), [0, 2]], sw[:, 1:]), "the swing-up differs from phi2_swingup.reference()"
     k5 = int(round(5.0 / DT))
     rho_ref = float(phi2_robustness(S))
+    bang = f", {int(round(sum(n for n, _ in SWING)))} of them the bang-bang" if swing is None else ""
     print(f"reference: phi2 robustness {rho_ref:.4f}; peak |F| {np.abs(F).max():.2f} N (clipped on "
-          f"{int((np.abs(F) >= F_MAX).sum())} steps, {int(round(sum(n for n, _ in SWING)))} of them the "
-          f"bang-bang), after {T_SWITCH:g} s {np.abs(F[int(round(T_SWITCH / DT)):]).max():.2f} N; "
+          f"{int((np.abs(F) >= F_MAX).sum())} steps{bang}), after {t_switch:g} s {np.abs(F[int(round(t_switch / DT)):]).max():.2f} N; "
           f"max |theta| after 5 s {np.abs(S[k5:, 2]).max():.4f} rad "
           f"({math.degrees(np.abs(S[k5:, 2]).max()):.2f} deg); x on [10,12] in "
           f"[{S[500:601, 0].min():.3f}, {S[500:601, 0].max():.3f}], on [18,20] in "
@@ -280,7 +297,7 @@ def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.jo
     t_ref = time.perf_counter() - t0
 
     src = open(SPEC).read()
-    formula = strengthened_formula(t, S[:, 0], S[:, 2])
+    formula = strengthened_formula(t, S[:, 0], S[:, 2], t_up)
     src = re.sub(r'formula = ".*"', 'formula = "%s"' % formula, src)
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
         f.write(src)
@@ -288,7 +305,7 @@ def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.jo
         tube = tubes.synthesize(f.name, shape="rect", variables=("x", "theta"), dt=DT, segments=100,
                                 eta={"x": 0.4, "theta": 0.12}, smoothness=5.0, width_weight=1.0,
                                 target_width={"x": 1.2, "theta": 0.5}, keep_margin=KEEP_MARGIN,
-                                bounds={"x": (-6.0, 6.0), "theta": (-1.0, 4.0)})
+                                bounds={"x": (-6.0, 6.0), "theta": tuple(theta_bounds)})
     finally:
         os.unlink(f.name)
     margin = tubes.verify(tube, SPEC)
@@ -296,10 +313,10 @@ def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.jo
     d_ref = inside(tube, t, S[:, 0], S[:, 2])
     d_cl = np.array([inside(tube, t, c[:, 0], c[:, 2]) for c in CL])
     lo, hi = tube.at_np(t)
-    k_up = int(round(T_UP / DT))
+    k_up = int(round(t_up / DT))
     half = (hi[k_up:, 1] - lo[k_up:, 1]) / 2
     print(f"tube: {(formula.count('G[') - 4) // 2} band windows; certified margin for phi2 {margin:.4f}; theta half-width "
-          f"after {T_UP:g} s {half.min():.3f}..{half.max():.3f} rad (mean {half.mean():.3f}), x half-width "
+          f"after {t_up:g} s {half.min():.3f}..{half.max():.3f} rad (mean {half.mean():.3f}), x half-width "
           f"{((hi[k_up:, 0] - lo[k_up:, 0]) / 2).min():.3f}..{((hi[k_up:, 0] - lo[k_up:, 0]) / 2).max():.3f} m; "
           f"reference inside at every sample: {bool((d_ref > 0).all())} (min distance to a face {d_ref.min():.4f}); "
           f"closed-loop runs inside: {int((d_cl > 0).all(1).sum())}/{len(CL)}, samples outside "
@@ -307,8 +324,8 @@ def build(out_json=os.path.join(HERE, "phi2_reference.json"), out_png=os.path.jo
     assert (d_ref > 0).all(), d_ref.min()
     meta = dict(tube.meta)
     meta["reference"] = {
-        "script": "experiments/tubes/phi2_reference.py", "moves": [list(m) for m in MOVES],
-        "t_switch": T_SWITCH, "q_track": list(Q_TRACK), "r_track": R_TRACK,
+        "script": script, "moves": [list(m) for m in moves],
+        "t_switch": t_switch, "q_track": list(Q_TRACK), "r_track": R_TRACK,
         "phi2_robustness": rho_ref, "peak_force": float(np.abs(F).max()),
         "max_abs_theta_after_5s": float(np.abs(S[k5:, 2]).max()),
         "closed_loop_worst_robustness": float(rho_cl.min()),
