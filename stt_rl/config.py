@@ -186,9 +186,6 @@ class RunConfig:
     """Progress/metrics granularity in transitions (0: eval_every). Divides eval_every."""
     progress: bool = True
     """Print a progress line to stderr after each chunk."""
-    precompile: bool = True
-    """Compile the training chunk, the evaluator and init at once in threads before training
-    (the same programs; only the start-up is shorter where there are cores to spare)."""
     tensorboard: bool = True
     """Write TensorBoard events to the run directory."""
     figures: bool = True

@@ -216,28 +216,6 @@ def _eval_key(seed: int, env_steps: int):
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 0xE7A1), env_steps)
 
 
-def _precompile(trainer, evaluate, key, *, init: bool) -> None:
-    """Compile the training chunk, the evaluator and (for a new run) init at the same time, in
-    threads. XLA compiles outside the GIL, so on several cores the start-up costs about the longest
-    of the three instead of their sum; the executables land in JAX's cache for the calls that
-    follow."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    state = jax.eval_shape(trainer.init, key)
-    state = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh), state,
-                         trainer.state_shardings)
-    # one seed's actor parameters, replicated over the mesh as the state's are
-    rep = jax.sharding.NamedSharding(trainer.mesh, jax.sharding.PartitionSpec())
-    params = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=rep),
-                          jax.eval_shape(lambda st: trainer.seed_params(st, 0), state))
-    jobs = [lambda: trainer.train_chunk.lower(state).compile(), lambda: evaluate.lower(params, key).compile()]
-    if init:
-        jobs.append(lambda: trainer.init.lower(key).compile())
-    with ThreadPoolExecutor(len(jobs)) as pool:
-        for f in [pool.submit(j) for j in jobs]:
-            f.result()
-
-
 def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None) -> dict:
     from stt_rl import checkpoint as ckpt
     from stt_rl.evaluate import make_evaluator, summarize
@@ -261,8 +239,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     metrics_path = os.path.join(run_dir, "metrics.csv")
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
 
-    if cfg.run.precompile and jax.process_count() == 1:
-        _precompile(trainer, evaluate, jax.random.PRNGKey(cfg.run.seed), init=not resume)
     wall_offset = 0.0
     if resume:
         state, step = mgr.restore(trainer, which="last")
