@@ -91,8 +91,8 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
 def make(name: str, backend: str = "analytic", *, num_envs: int | None = None, **overrides):
     """`name` in NAMES, `backend` in BACKENDS; `overrides` are fields of the env's config class
     (dt, horizon, initial, substeps, tube, reward_gains, reward_at, disturbance, tube_starts,
-    tube_starts_shrink, tube_starts_rates, tube_starts_window, start_tube, auto_reset, time_feature, and model parameters). Returns the
-    wrapped brax Env: one environment, or with num_envs a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions)."""
+    tube_starts_shrink, tube_starts_rates, tube_starts_window, start_tube, auto_reset, time_feature,
+    and model parameters). Returns the wrapped brax Env: one environment, or with num_envs a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions)."""
     cfg = config(name, **overrides)
     return wrap(dynamics(name, backend, _config=cfg), cfg, num_envs)
 

@@ -33,9 +33,9 @@ class EnvConfig:
     tube_starts: the probability that a reset starts at a random time inside the tube instead of at
       t = 0 in the initial set (`wrappers.TubeStarts`; for training). 0 turns it off.
     tube_starts_shrink: TubeStarts draws inside the tube shrunk about its centre by this factor.
-    tube_starts_window: (a, b) seconds: TubeStarts draws its start times there (empty: anywhere).
     tube_starts_rates: TubeStarts also sets the tube variables' rates (state variables v_dot) to the
       tube centre's rate.
+    tube_starts_window: (a, b) seconds: TubeStarts draws its start times there (empty: anywhere).
     start_tube: the tube TubeStarts draws from (None: `tube`).
     auto_reset: reset to a fresh random initial state when an episode ends.
     time_feature: append t / t_f to the observation (the time-aware SAC needs it).

@@ -331,8 +331,8 @@ class TubeStarts(Wrapper):
     cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
     state initialization sets the whole state: a pendulum started half-way up its swing then has
     the swing's speed. `window` = (a, b) seconds draws t0 in [a, b] instead of over the whole
-    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the initial set. The state pytree is
-    unchanged.
+    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the
+    initial set. The state pytree is unchanged.
     """
 
     def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False,

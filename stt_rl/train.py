@@ -145,8 +145,8 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
     env = reward.wrap(envs.make(cfg.env.name, backend=cfg.env.backend, **kw), cfg.reward, spec,
                       cfg.spec.until)
     train_env = env
-    for key, on in (("tube_starts_rates", cfg.sac.tube_starts_rates), ("tube_starts_window", cfg.sac.tube_starts_window)):
-        if on and not cfg.sac.tube_starts > 0:
+    for key in ("tube_starts_rates", "tube_starts_window"):
+        if getattr(cfg.sac, key) and not cfg.sac.tube_starts > 0:
             raise config_mod.ConfigError(f"sac.{key} needs sac.tube_starts > 0 (it shapes the tube starts)")
     if cfg.sac.tube_starts > 0:
         if cfg.reward.kind == "sparse":
@@ -364,6 +364,9 @@ def main(argv=None) -> int:
     if a.distributed:
         jax.distributed.initialize(coordinator_address=a.coordinator, num_processes=a.num_processes,
                                    process_id=a.process_id)
+    from stt_rl.stl.errors import SpecError
+    from stt_rl.tubes.tube import TubeInfeasibleError, TubeTimeoutError
+
     try:
         if a.resume:
             extra = ([a.config] if a.config else []) + a.overrides
@@ -379,13 +382,6 @@ def main(argv=None) -> int:
             ck = os.path.join(run_dir, "checkpoints")
             if os.path.isdir(ck) and os.listdir(ck):
                 p.error(f"{run_dir} already holds a run: resume it with --resume {run_dir}, or set run.out_dir")
-    except config_mod.ConfigError as e:
-        print(f"config error: {e}", file=sys.stderr)
-        return 2
-    from stt_rl.stl.errors import SpecError
-    from stt_rl.tubes.tube import TubeInfeasibleError, TubeTimeoutError
-
-    try:
         result = train(cfg, run_dir, resume=bool(a.resume))
     except config_mod.ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
