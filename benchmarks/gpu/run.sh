@@ -20,6 +20,8 @@ mkdir -p "$out"
 log="$out/log_$phase.txt"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$log" 2>&1
 common=(--override run.figures=false --override run.tensorboard=false)
+# left N: N seconds, or what is left until $deadline if less (the phases that take BUDGET set it)
+left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
 case "$phase" in
 tts)
     timeout 560 python3 benchmarks/time_to_satisfaction.py \
@@ -44,7 +46,6 @@ envs)
 all)
     # BUDGET (seconds, default 480) bounds the whole phase; each step gets what is left of it.
     deadline=$((SECONDS + ${BUDGET:-480}))
-    left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
     for case in ${CASES:-cartpole turtlebot spacecraft}; do
         want=${WANT:-80}; [ "$case" = cartpole ] && want=170
         t=$(left $want); [ "$t" -gt 20 ] || break
@@ -60,7 +61,6 @@ all)
     ;;
 sweep)
     deadline=$((SECONDS + ${BUDGET:-300}))
-    left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
     case=${SWEEP_CASE:-spacecraft}
     for point in ${SWEEP_POINTS:-16:8 256:8 1024:8 64:2 64:32}; do
         n=${point%%:*}; u=${point##*:}
