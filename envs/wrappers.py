@@ -390,6 +390,33 @@ class TubeStarts(Wrapper):
         return _where(use, started, state)
 
 
+class ActionRepeat(Wrapper):
+    """Holds each action for `repeat` env steps: a controller with sampling period repeat * dt.
+
+    One `step` takes `repeat` steps of the wrapped env with the same action and returns the last
+    state, with the rewards of the steps summed. After a step that ends the episode (done) the
+    remaining ones are skipped: the state, done and truncation are those of that step. The signal
+    the STL monitor judges is still the wrapped env's, sampled every dt (the evaluator holds the
+    action the same way, `stt_rl.evaluate.rollout(action_repeat=...)`).
+    """
+
+    def __init__(self, env: Env, repeat: int):
+        super().__init__(env)
+        if int(repeat) != repeat or repeat < 1:
+            raise ValueError(f"action repeat must be an integer >= 1, got {repeat!r}")
+        self.action_repeat = int(repeat)
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        total, ended = new.reward, new.done > 0
+        for _ in range(self.action_repeat - 1):  # unrolled: XLA fuses the steps
+            nxt = self.env.step(new, action)
+            total = total + jnp.where(ended, 0.0, nxt.reward).astype(total.dtype)
+            new = _where(ended, new, nxt)
+            ended = ended | (nxt.done > 0)
+        return new.replace(reward=total)
+
+
 class Vmap(Wrapper):
     """A batch of `num_envs` environments: reset(rng) splits one key, step takes [B, m] actions."""
 

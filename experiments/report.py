@@ -373,7 +373,7 @@ def disturbance_curve(run_dir, bounds=None, episodes=1000, seed=0, checkpoint="b
                                                           "disturbance": None if b == 0 else float(b)})
         tb = build_task(cfg.replace(env=env_cfg), run_dir=run_dir)
         evaluate, _ = make_evaluator(tb.env, trainer.policy, tb.spec, tb.tube, episodes=episodes,
-                                     until=cfg.spec.until)
+                                     until=cfg.spec.until, action_repeat=trainer.action_repeat)
         key = jax.random.fold_in(jax.random.PRNGKey(seed), 0xD157)
         s = summarize(jax.device_get(evaluate(params, key)))
         out.append(dict(bound=float(b), satisfaction=s["satisfaction"], robustness_mean=s["robustness_mean"],

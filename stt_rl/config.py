@@ -111,6 +111,11 @@ class SACConfig:
     """Transitions per gradient update (global, over all devices)."""
     updates_per_step: int = 16
     """Gradient updates per vectorised env step, i.e. per num_envs transitions (as in brax)."""
+    action_repeat: int = 1
+    """Hold each action for this many env steps (the controller's sampling period is
+    action_repeat * dt): one transition spans them, its reward is their sum, and gamma discounts
+    per transition. Evaluation holds the mean action the same way; the monitor still judges every
+    dt sample."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Widths of the actor's and critics' hidden layers."""
     layer_norm: bool = False
@@ -167,11 +172,11 @@ class RunConfig:
     """[run]: length, evaluation, output."""
 
     total_steps: int = 1_000_000
-    """Training length in transitions (env steps summed over environments)."""
+    """Training length in env steps summed over environments (transitions x sac.action_repeat)."""
     seed: int = 0
     """Seed of everything: networks, exploration, env resets, evaluation."""
     eval_every: int = 100_000
-    """Evaluate (and checkpoint) every this many transitions."""
+    """Evaluate (and checkpoint) every this many env steps."""
     eval_episodes: int = 1000
     """Deterministic rollouts per evaluation."""
     final_eval_episodes: int = 1000
@@ -183,7 +188,7 @@ class RunConfig:
     stop_at_satisfaction: bool = False
     """Stop at the first evaluation that satisfies the spec on every rollout."""
     log_every: int = 0
-    """Progress/metrics granularity in transitions (0: eval_every). Divides eval_every."""
+    """Progress/metrics granularity in env steps (0: eval_every). Divides eval_every."""
     progress: bool = True
     """Print a progress line to stderr after each chunk."""
     tensorboard: bool = True

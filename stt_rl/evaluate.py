@@ -35,17 +35,28 @@ def state_size(env) -> int:
     return len(env.state_names)
 
 
-def rollout(env, policy: Callable, params, keys, steps: int):
-    """Deterministic rollouts, one per key: dict of states/actions/inputs/rewards, episode-major."""
+def rollout(env, policy: Callable, params, keys, steps: int, action_repeat: int = 1):
+    """Deterministic rollouts, one per key: dict of states/actions/inputs/rewards, episode-major.
+
+    With ``action_repeat`` = k the policy acts at steps 0, k, 2k, ... and its action is held in
+    between (a controller of period k dt); the states are still recorded every step.
+    """
     s0 = jax.vmap(env.reset)(keys)
     n = state_size(env)
+    k = int(action_repeat)
 
-    def body(s, _):
-        a = policy(params, s.obs)
+    def body(carry, i):
+        s, held = carry
+        if k == 1:
+            a = policy(params, s.obs)
+        else:  # a real branch (scalar predicate): the policy runs once per k steps
+            a = jax.lax.cond(i % k == 0, lambda o: policy(params, o).astype(held.dtype),
+                             lambda o: held, s.obs)
         s = jax.vmap(env.step)(s, a)
-        return s, (s.obs[..., :n], a, s.info["u"], s.reward)
+        return (s, a), (s.obs[..., :n], a, s.info["u"], s.reward)
 
-    _, (x, a, u, r) = jax.lax.scan(body, s0, None, length=steps)
+    held0 = jnp.zeros((keys.shape[0], int(env.action_size)), jnp.float32)
+    _, (x, a, u, r) = jax.lax.scan(body, (s0, held0), jnp.arange(steps))
     states = jnp.concatenate([s0.obs[None, :, :n], x], axis=0)
     tr = lambda z: jnp.swapaxes(z, 0, 1)
     return dict(states=tr(states), actions=tr(a), inputs=tr(u), rewards=tr(r))
@@ -81,8 +92,9 @@ def input_ratio(input_set, inputs):
 
 
 def make_evaluator(env, policy: Callable, spec, tube=None, *, episodes: int = 1000,
-                   until: str = "paper", keep_trajectories: bool = False):
-    """A jitted ``evaluate(params, key) -> dict`` of per-episode measures (and trajectories)."""
+                   until: str = "paper", keep_trajectories: bool = False, action_repeat: int = 1):
+    """A jitted ``evaluate(params, key) -> dict`` of per-episode measures (and trajectories).
+    ``action_repeat``: the policy's sampling period in env steps (``rollout``)."""
     from stt_rl import stl
 
     steps = num_steps(env)
@@ -95,7 +107,7 @@ def make_evaluator(env, policy: Callable, spec, tube=None, *, episodes: int = 10
 
     def evaluate(params, key):
         keys = jax.random.split(key, episodes)
-        tr = rollout(env, policy, params, keys, steps)
+        tr = rollout(env, policy, params, keys, steps, action_repeat)
         signal = tr["states"][..., idx]
         rob = stl.robustness(spec.formula, signal, dt, variables=spec_vars, until=until, jit=False)
         out = dict(
@@ -163,7 +175,8 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
     mgr.close()
     episodes = int(episodes or cfg.run.final_eval_episodes)
     evaluate, times = make_evaluator(task.env, trainer.policy, task.spec, task.tube,
-                                     episodes=episodes, until=cfg.spec.until, keep_trajectories=True)
+                                     episodes=episodes, until=cfg.spec.until, keep_trajectories=True,
+                                     action_repeat=trainer.action_repeat)
     key = jax.random.PRNGKey(cfg.run.seed if seed is None else seed)
     key = jax.random.fold_in(key, 0x5EED)
     summaries = []

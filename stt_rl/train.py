@@ -230,11 +230,12 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     task = build_task(cfg, run_dir)
     trainer = build_trainer(cfg, task.train_env, task.tube)
     N = cfg.sac.num_envs
-    per_chunk = trainer.transitions_per_chunk
+    per_chunk = trainer.env_steps_per_chunk
     eval_every_chunks = max(1, math.ceil(cfg.run.eval_every / per_chunk))
     total_chunks = max(1, math.ceil(cfg.run.total_steps / per_chunk))
     evaluate, _ = make_evaluator(task.env, trainer.policy, task.spec, task.tube,
-                                 episodes=cfg.run.eval_episodes, until=cfg.spec.until)
+                                 episodes=cfg.run.eval_episodes, until=cfg.spec.until,
+                                 action_repeat=trainer.action_repeat)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     metrics_path = os.path.join(run_dir, "metrics.csv")
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None

@@ -235,3 +235,46 @@ def test_overrides_and_errors():
         envs.make("pendulum")
     with pytest.raises(ValueError, match="backend"):
         envs.make("cartpole", backend="brax")
+
+
+@pytest.mark.parametrize("k", [1, 3, 4])
+def test_action_repeat_is_k_held_steps_with_summed_reward(cartpole_env, k):
+    env, _ = cartpole_env  # 1000 steps of 0.02 s; tube reward on
+    rep = W.ActionRepeat(env, k)
+    assert rep.action_repeat == k and rep.dt == env.dt  # attributes still reach through
+    s0 = env.reset(jax.random.PRNGKey(3))
+    a = jnp.array([0.37])
+    ref, total = s0, 0.0
+    for _ in range(k):
+        ref = env.step(ref, a)
+        total += float(ref.reward)
+    got = jax.jit(rep.step)(s0, a)
+    np.testing.assert_allclose(np.asarray(got.obs), np.asarray(ref.obs), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(float(got.reward), total, rtol=1e-5)
+    assert int(got.info["step"]) == k
+
+
+def test_action_repeat_stops_at_the_end_of_the_episode():
+    env = envs.make("spacecraft", horizon=1.0, auto_reset=False)  # 10 steps
+    rep = W.ActionRepeat(env, 4)
+    s = env.reset(jax.random.PRNGKey(0))
+    a = jnp.array([0.1, -0.2, 0.3])
+    step = jax.jit(rep.step)
+    rewards = []
+    for _ in range(3):  # 4 + 4 + the last 2 steps
+        s = step(s, a)
+        rewards.append(float(s.reward))
+    assert int(s.info["step"]) == 10 and float(s.done) == 1.0 and float(s.info["truncation"]) == 1.0
+    ref = env.reset(jax.random.PRNGKey(0))
+    tail = 0.0
+    for i in range(10):
+        ref = env.step(ref, a)
+        tail += float(ref.reward) if i >= 8 else 0.0
+    np.testing.assert_allclose(np.asarray(s.obs), np.asarray(ref.obs), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(rewards[-1], tail, rtol=1e-5, atol=1e-6)
+
+
+def test_action_repeat_rejects_bad_values(cartpole_env):
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="action repeat"):
+            W.ActionRepeat(cartpole_env[0], bad)

@@ -177,3 +177,22 @@ def test_soft_target_bootstraps_unless_terminal(trained):
     a, logp = squashed_sample(mean, log_std, eps)
     v = jnp.min(tr.critic.apply(cp, nobs, a), axis=0) - 0.1 * logp
     assert float(y[0]) == pytest.approx(0.5 + 0.99 * float(v[0]), rel=1e-5)
+
+
+def test_action_repeat_holds_actions_and_counts_env_steps(env):
+    import dataclasses
+    cfg = dataclasses.replace(CFG, action_repeat=3)
+    tr = make_train(cfg, env, chunk_iterations=5)
+    assert tr.action_repeat == 3 and tr.env_steps_per_chunk == 3 * tr.transitions_per_chunk
+    state = tr.init(jax.random.PRNGKey(0))
+    state, _ = tr.train_chunk(state)
+    # each transition spans 3 env steps: the clock of every env moved by 15 steps
+    np.testing.assert_allclose(np.asarray(state.env_state.obs[0][:, 1]), 15 * env.dt / env.horizon, rtol=1e-5)
+    out = rollout(env, tr.policy, tr.seed_params(state), jax.random.split(jax.random.PRNGKey(1), 4),
+                  10, action_repeat=3)
+    a = np.asarray(out["actions"])  # [episodes, steps, m]
+    held = a[:, [0, 0, 0, 3, 3, 3, 6, 6, 6, 9]]
+    np.testing.assert_array_equal(a, held)
+    assert not np.allclose(a[:, 0], a[:, 3])  # the policy did act again at step 3
+    with pytest.raises(ValueError, match="sac.action_repeat"):
+        make_train(dataclasses.replace(CFG, action_repeat=0), env, chunk_iterations=2)

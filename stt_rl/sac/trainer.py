@@ -76,6 +76,7 @@ class Trainer(NamedTuple):
     features: Callable  # obs -> network input
     state_shardings: Any
     num_seeds: int
+    action_repeat: int = 1  # env steps per transition (sac.action_repeat)
 
     def policy(self, actor_params, obs, key=None):
         """Deterministic (mean) action in [-1, 1], or a sample when ``key`` is given."""
@@ -90,6 +91,11 @@ class Trainer(NamedTuple):
     @property
     def transitions_per_chunk(self) -> int:
         return self.chunk_iterations * self.config.num_envs
+
+    @property
+    def env_steps_per_chunk(self) -> int:
+        """Env steps (of dt) per chunk: transitions times the action repeat."""
+        return self.transitions_per_chunk * self.action_repeat
 
 
 def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
@@ -177,16 +183,25 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
     """Build the SAC trainer for a brax-style ``env`` (no auto-reset; obs = [x, t/t_f]).
 
     ``chunk_iterations`` is the number of vectorised env steps per ``train_chunk`` call (default:
-    ``run.log_every`` or ``run.eval_every`` of a full Config, divided by ``num_envs``). ``tube``:
-    the run's tube, for ``sac.tube_features``.
+    ``run.log_every`` or ``run.eval_every`` of a full Config, divided by ``num_envs`` and
+    ``sac.action_repeat``). ``tube``: the run's tube, for ``sac.tube_features``. With
+    ``sac.action_repeat`` = k > 1 each transition holds its action for k steps of ``env``
+    (``envs.wrappers.ActionRepeat``).
     """
     run_cfg = getattr(config, "run", None)
     cfg = getattr(config, "sac", config)
+    k_rep = getattr(cfg, "action_repeat", 1)
+    if int(k_rep) != k_rep or k_rep < 1:
+        raise ValueError(f"sac.action_repeat must be an integer >= 1, got {k_rep!r}")
+    k_rep = int(k_rep)
+    if k_rep > 1:
+        from envs.wrappers import ActionRepeat
+        env = ActionRepeat(env, k_rep)
     if chunk_iterations is None:
         if run_cfg is None:
             raise ValueError("chunk_iterations is required when config is a SACConfig")
         every = run_cfg.log_every or run_cfg.eval_every
-        chunk_iterations = max(1, math.ceil(every / cfg.num_envs))
+        chunk_iterations = max(1, math.ceil(every / (cfg.num_envs * k_rep)))
     K = int(chunk_iterations)
     N, B, G, S = cfg.num_envs, cfg.batch_size, cfg.updates_per_step, cfg.num_seeds
     devices = devices if devices is not None else choose_devices(N, B, cfg.num_devices)
@@ -388,6 +403,7 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
     return Trainer(
         init=init, train_chunk=train_chunk, chunk_iterations=K, config=cfg, env=env, mesh=mesh,
         actor=actor, critic=critic, features=features, state_shardings=shardings, num_seeds=S,
+        action_repeat=k_rep,
     )
 
 
