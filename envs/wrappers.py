@@ -390,6 +390,35 @@ class TubeStarts(Wrapper):
         return _where(use, started, state)
 
 
+class TrainingEpisodeLimit(Wrapper):
+    """Ends an episode after `max_steps` steps of its own (from its start, wherever in time that
+    is) as a truncation: done = 1, info["truncation"] = 1, so the trainer bootstraps from V(x, t)
+    there (partial-episode bootstrapping, Pardo et al. 2018). With the time in the observation the
+    values are still those of the full-horizon task; the episodes are only shorter, so with
+    `TubeStarts` the agent sees many more start times and far less of a failed episode's tail.
+    """
+
+    def __init__(self, env: Env, max_steps: int):
+        super().__init__(env)
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"training episode limit must be an integer >= 1 steps, got {max_steps!r}")
+        self.max_steps = int(max_steps)
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["age"] = jnp.zeros((), jnp.int32)
+        return state
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        age = state.info["age"] + 1
+        cut = (age >= self.max_steps) & (new.done <= 0)
+        info = dict(new.info)
+        info["age"] = age
+        info["truncation"] = jnp.where(cut, 1.0, new.info["truncation"]).astype(new.reward.dtype)
+        return new.replace(done=jnp.where(cut, jnp.ones_like(new.done), new.done), info=info)
+
+
 class ActionRepeat(Wrapper):
     """Holds each action for `repeat` env steps: a controller with sampling period repeat * dt.
 

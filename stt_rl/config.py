@@ -99,6 +99,8 @@ class RewardConfig:
     """Funnel: exponential rate l of gamma_L(t) = (-g0 - g_inf) exp(-l t) + g_inf, per second."""
     scale: float = 1.0
     """Multiplies the reward (all kinds)."""
+    floor: Optional[float] = None
+    """A lower bound on the per-step reward, after the scale: r = max(r, floor) (None: none)."""
 
 
 @dataclass(frozen=True)
@@ -160,6 +162,9 @@ class SACConfig:
     centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
     tube_starts_window: tuple[float, ...] = ()
     """[a, b] seconds: tube starts draw their time t0 in [a, b] (empty: anywhere in the horizon)."""
+    train_episode_length: float = 0.0
+    """Seconds: training episodes end after this long, wherever they started, as a truncation (the
+    critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0

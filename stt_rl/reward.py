@@ -55,6 +55,8 @@ def wrap(env, reward_cfg, spec, until: str = "paper"):
         env = SparseRobustness(env, spec, until)
     if reward_cfg.scale != 1.0:
         env = Scaled(env, reward_cfg.scale)
+    if reward_cfg.floor is not None:
+        env = Floored(env, reward_cfg.floor)
     return env
 
 
@@ -177,6 +179,22 @@ class SparseRobustness(_Wrapper):
         rob = jnp.clip(jnp.nan_to_num(rob), -_BIG, _BIG)
         return s.replace(reward=jnp.where(last, rob, 0.0).astype(jnp.float32),
                          info={**s.info, "history": h})
+
+
+class Floored(_Wrapper):
+    """r = max(r, floor): far outside the tube the signed distance saturates, so the critic's
+    targets stay bounded (a runaway cart or a spinning pendulum no longer dominates them)."""
+
+    def __init__(self, env, floor):
+        super().__init__(env)
+        self.floor = float(floor)
+
+    def reset(self, rng):
+        return self.env.reset(rng)
+
+    def step(self, state, action):
+        s = self.env.step(state, action)
+        return s.replace(reward=jnp.maximum(s.reward, jnp.asarray(self.floor, s.reward.dtype)))
 
 
 class Scaled(_Wrapper):

@@ -161,6 +161,12 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
         except ValueError as e:
             raise config_mod.ConfigError(f"sac.tube_starts: {e}") from None
         train_env = reward.wrap(starts, cfg.reward, spec, cfg.spec.until)
+    if cfg.sac.train_episode_length:
+        from envs.wrappers import TrainingEpisodeLimit
+        L = cfg.sac.train_episode_length
+        if not L > 0:
+            raise config_mod.ConfigError(f"sac.train_episode_length must be > 0 seconds (0: off), got {L}")
+        train_env = TrainingEpisodeLimit(train_env, max(1, int(round(L / float(env.dt)))))
     return Task(spec, tube, env, train_env)
 
 

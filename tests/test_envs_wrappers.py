@@ -278,3 +278,22 @@ def test_action_repeat_rejects_bad_values(cartpole_env):
     for bad in (0, -1, 2.5):
         with pytest.raises(ValueError, match="action repeat"):
             W.ActionRepeat(cartpole_env[0], bad)
+
+
+def test_training_episode_limit_truncates_by_episode_age():
+    env = envs.make("spacecraft", horizon=1.0, auto_reset=False)  # 10 steps
+    lim = W.TrainingEpisodeLimit(env, 4)
+    s = lim.reset(jax.random.PRNGKey(0))
+    a = jnp.zeros(3)
+    step = jax.jit(lim.step)
+    flags = []
+    for _ in range(4):
+        s = step(s, a)
+        flags.append((float(s.done), float(s.info["truncation"]), int(s.info["age"])))
+    assert flags == [(0.0, 0.0, 1), (0.0, 0.0, 2), (0.0, 0.0, 3), (1.0, 1.0, 4)]
+    # an episode started late (a tube start at step 8) still ends at the horizon first
+    late = s.replace(info={**s.info, "step": jnp.int32(8), "age": jnp.int32(0)})
+    late = step(step(late, a), a)
+    assert int(late.info["step"]) == 10 and float(late.done) == 1.0 and float(late.info["truncation"]) == 1.0
+    with pytest.raises(ValueError, match="episode limit"):
+        W.TrainingEpisodeLimit(env, 0)

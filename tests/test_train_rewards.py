@@ -66,3 +66,12 @@ def test_tube_reward_kwargs_and_unknown_kind(tmp_path):
     assert kw == {"tube": "TUBE", "reward_gains": 2.0}
     with pytest.raises(ValueError, match="reward.kind"):
         reward.env_overrides(dataclasses.replace(QS.reward, kind="dense"), None)
+
+
+def test_reward_floor_bounds_the_scaled_tube_reward(tmp_path):
+    base = C.apply_overrides(QS, ["reward.scale=0.5"])
+    floored = C.apply_overrides(QS, ["reward.scale=0.5", "reward.floor=-2.0"])
+    r0, _, _ = _episode(build_task(base, str(tmp_path / "a")).env, jax.random.PRNGKey(2), 40)
+    r1, _, _ = _episode(build_task(floored, str(tmp_path / "b")).env, jax.random.PRNGKey(2), 40)
+    assert np.any(r0 < -2.0) and np.any(r0 > -2.0)  # the floor binds on some steps, not all
+    np.testing.assert_allclose(r1, np.maximum(r0, -2.0), rtol=1e-6)

@@ -172,3 +172,14 @@ def test_window_draws_the_start_times_inside_it():
     for bad in ((2.0, 1.0), (-1.0, 1.0), (1.0,), (0.0, 0.001)):
         with pytest.raises(ValueError, match="tube_starts_window"):
             envs.make("cartpole", tube=tube, tube_starts=1.0, tube_starts_window=bad)
+
+
+def test_train_episode_length_limits_training_episodes_only(tmp_path):
+    from stt_rl.train import build_task
+    cfg = C.load("experiments/quickstart.toml", ["sac.train_episode_length=1.5", f"run.out_dir={tmp_path}"])
+    task = build_task(cfg, str(tmp_path))
+    assert task.train_env.max_steps == round(1.5 / task.env.dt)
+    assert not hasattr(task.env, "max_steps")  # evaluation: the full horizon
+    with pytest.raises(C.ConfigError, match="train_episode_length"):
+        build_task(C.load("experiments/quickstart.toml", ["sac.train_episode_length=-1.0",
+                                                          f"run.out_dir={tmp_path}"]), str(tmp_path))

@@ -9,7 +9,7 @@
 #               vmapped in one process each (--vmap-seeds), then the cost model's COST_AXES
 #               (default: updates per step) and ceilings
 #       variants: cart-pole training variants (VARIANTS: ';'-separated override lists) side by side on
-#               the one GPU, 3 seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
+#               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
 #               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
@@ -77,7 +77,7 @@ variants)
     for v in "${vs[@]}"; do
         d=/tmp/variants/v$i; mkdir -p "$d"; echo "v$i: $v" | tee -a "$log"
         # shellcheck disable=SC2086
-        timeout "${BUDGET:-380}" python3 -m stt_rl.train experiments/cartpole.toml $v sac.num_seeds=3 \
+        timeout "${BUDGET:-380}" python3 -m stt_rl.train experiments/cartpole.toml $v sac.num_seeds=${SEEDS:-3} \
             run.out_dir="$d/run" run.figures=false run.tensorboard=false run.stop_at_satisfaction=true \
             --no-eval >"$d/log.txt" 2>&1 &
         i=$((i + 1))
