@@ -389,6 +389,11 @@ def cmd_robustness(a):
     plt = _plt()
     bounds = [float(b) for b in a.bounds.split(",")] if a.bounds else None
     curves = [disturbance_curve(d, bounds, a.episodes) for d in a.runs]
+    if a.merge and a.json and os.path.exists(a.json):  # keep the other cases' committed curves
+        with open(a.json) as f:
+            kept = [c for c in json.load(f) if c["case"] not in {n["case"] for n in curves}]
+        order = {c: i for i, c in enumerate(DEFAULT_BOUNDS)}
+        curves = sorted(kept + curves, key=lambda c: order.get(c["case"], len(order)))
     fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.4), squeeze=False)
     for ax, c in zip(axes[0], curves):
         b = [p["bound"] for p in c["points"]]
@@ -430,6 +435,8 @@ def main(argv=None):
     r.add_argument("--episodes", type=int, default=1000)
     r.add_argument("--out", default=os.path.join(FIG_DIR, "disturbance.png"))
     r.add_argument("--json", default=os.path.join(RES_DIR, "disturbance.json"))
+    r.add_argument("--merge", action="store_true",
+                   help="keep the curves of the other cases already in --json (and plot them too)")
     r.set_defaults(fn=cmd_robustness)
     a = p.parse_args(argv)
     a.fn(a)

@@ -166,6 +166,10 @@ def build_task(cfg, run_dir: str | None = None) -> Task:
         L = cfg.sac.train_episode_length
         if not L > 0:
             raise config_mod.ConfigError(f"sac.train_episode_length must be > 0 seconds (0: off), got {L}")
+        if cfg.reward.kind == "sparse":
+            raise config_mod.ConfigError(
+                "sac.train_episode_length needs a history-free reward: reward.kind = 'sparse' pays only "
+                "at the horizon, which a shortened episode does not reach")
         train_env = TrainingEpisodeLimit(train_env, max(1, int(round(L / float(env.dt)))))
     return Task(spec, tube, env, train_env)
 

@@ -183,3 +183,6 @@ def test_train_episode_length_limits_training_episodes_only(tmp_path):
     with pytest.raises(C.ConfigError, match="train_episode_length"):
         build_task(C.load("experiments/quickstart.toml", ["sac.train_episode_length=-1.0",
                                                           f"run.out_dir={tmp_path}"]), str(tmp_path))
+    with pytest.raises(C.ConfigError, match="history-free"):
+        build_task(C.load("experiments/quickstart.toml", ["sac.train_episode_length=1.0", "reward.kind=sparse",
+                                                          f"run.out_dir={tmp_path}"]), str(tmp_path))
