@@ -362,7 +362,7 @@ def disturbance_curve(run_dir, bounds=None, episodes=1000, seed=0, checkpoint="b
     cfg = config_mod.load(os.path.join(run_dir, "config.toml"))
     bounds = list(bounds if bounds is not None else DEFAULT_BOUNDS.get(cfg.env.name, [0.0, 0.01, 0.1]))
     task = build_task(cfg, run_dir=run_dir)
-    trainer = build_trainer(cfg, task.env, task.tube)
+    trainer = build_trainer(cfg, task.train_env, task.tube)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     state, step = mgr.restore(trainer, which=checkpoint)
     mgr.close()

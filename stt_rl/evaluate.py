@@ -168,7 +168,7 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
 
     cfg = config_mod.load(os.path.join(run_dir, "config.toml"))
     task = build_task(cfg, run_dir=run_dir)
-    trainer = build_trainer(cfg, task.env, task.tube)
+    trainer = build_trainer(cfg, task.train_env, task.tube)  # the trained state's env pytree
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     state, step = mgr.restore(trainer, which=checkpoint)
     step_meta = mgr.meta(step)
