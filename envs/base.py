@@ -182,3 +182,21 @@ def rk4(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float, subst
         k4 = f(x + h * k3, u)
         x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
     return x
+
+
+def rk4_components(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: float,
+                   substeps: int) -> Array:
+    """`rk4` with the state split into its components: f maps a tuple of [...] arrays (and u) to
+    the tuple of their derivatives. The same arithmetic as `rk4` (equal results), but no stacked
+    [..., n] intermediates between the stages, so XLA keeps the whole step in one fused loop."""
+    h = dt / substeps
+    xs = tuple(x[..., i] for i in range(x.shape[-1]))
+    axpy = lambda a, y, k: tuple(yi + a * ki for yi, ki in zip(y, k))
+    for _ in range(substeps):
+        k1 = f(xs, u)
+        k2 = f(axpy(0.5 * h, xs, k1), u)
+        k3 = f(axpy(0.5 * h, xs, k2), u)
+        k4 = f(axpy(h, xs, k3), u)
+        xs = tuple(xi + (h / 6.0) * (a + 2.0 * (b + c) + d) for xi, a, b, c, d in zip(xs, k1, k2, k3, k4))
+    return jnp.stack(xs, axis=-1)
+

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4
+from envs.base import AnalyticEnv, rk4_components
 from envs.config import CartpoleConfig
 from envs.inputs import BoxInput
 
@@ -16,14 +16,21 @@ STATE_NAMES = ("x", "x_dot", "theta", "theta_dot")
 DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 1}
 
 
-def derivative(s, u, *, g, m_c, m_p, l):
-    xd, th, thd = s[..., 1], s[..., 2], s[..., 3]
+def derivative_components(s, u, *, g, m_c, m_p, l):
+    """(x, x_dot, theta, theta_dot)' from the state's components (a tuple of arrays)."""
+    _, xd, th, thd = s
     f = u[..., 0]
     m = m_c + m_p
     sin, cos = jnp.sin(th), jnp.cos(th)
     thdd = (g * sin - cos * (f + m_p * l * thd * thd * sin) / m) / (l * (4.0 / 3.0 - m_p * cos * cos / m))
     xdd = (f + m_p * l * (thd * thd * sin - thdd * cos)) / m
-    return jnp.stack([xd, xdd, thd, thdd], axis=-1)
+    return xd, xdd, thd, thdd
+
+
+def derivative(s, u, *, g, m_c, m_p, l):
+    """x' = f(x, u) on a stacked state [..., 4]."""
+    parts = tuple(s[..., i] for i in range(4))
+    return jnp.stack(derivative_components(parts, u, g=g, m_c=m_c, m_p=m_p, l=l), axis=-1)
 
 
 def input_set(cfg: CartpoleConfig) -> BoxInput:
@@ -35,7 +42,7 @@ def analytic(cfg: CartpoleConfig) -> AnalyticEnv:
     p = dict(g=cfg.g, m_c=cfg.m_c, m_p=cfg.m_p, l=cfg.l)
 
     def flow(x, u):
-        return rk4(lambda s, a: derivative(s, a, **p), x, u, cfg.dt, n)
+        return rk4_components(lambda s, a: derivative_components(s, a, **p), x, u, cfg.dt, n)
 
     return AnalyticEnv(flow, name="cartpole", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4
+from envs.base import AnalyticEnv, rk4_components
 from envs.config import SpacecraftConfig
 from envs.inputs import BallInput
 
@@ -16,14 +16,18 @@ STATE_NAMES = ("w1", "w2", "w3")
 DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 1}
 
 
-def derivative(w, u, *, J):
+def derivative_components(w, u, *, J):
+    """Euler's equations, omega' from omega's components (a tuple of arrays)."""
     j1, j2, j3 = (float(v) for v in J)
-    w1, w2, w3 = w[..., 0], w[..., 1], w[..., 2]
-    return jnp.stack([
-        ((j2 - j3) * w2 * w3 + u[..., 0]) * (1.0 / j1),
-        ((j3 - j1) * w3 * w1 + u[..., 1]) * (1.0 / j2),
-        ((j1 - j2) * w1 * w2 + u[..., 2]) * (1.0 / j3),
-    ], axis=-1)
+    w1, w2, w3 = w
+    return (((j2 - j3) * w2 * w3 + u[..., 0]) * (1.0 / j1),
+            ((j3 - j1) * w3 * w1 + u[..., 1]) * (1.0 / j2),
+            ((j1 - j2) * w1 * w2 + u[..., 2]) * (1.0 / j3))
+
+
+def derivative(w, u, *, J):
+    """omega' = f(omega, u) on a stacked state [..., 3]."""
+    return jnp.stack(derivative_components(tuple(w[..., i] for i in range(3)), u, J=J), axis=-1)
 
 
 def input_set(cfg: SpacecraftConfig) -> BallInput:
@@ -35,7 +39,7 @@ def analytic(cfg: SpacecraftConfig) -> AnalyticEnv:
     J = tuple(cfg.J)
 
     def flow(x, u):
-        return rk4(lambda s, a: derivative(s, a, J=J), x, u, cfg.dt, n)
+        return rk4_components(lambda s, a: derivative_components(s, a, J=J), x, u, cfg.dt, n)
 
     return AnalyticEnv(flow, name="spacecraft", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)
