@@ -200,3 +200,17 @@ def rk4_components(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: f
         xs = tuple(xi + (h / 6.0) * (a + 2.0 * (b + c) + d) for xi, a, b, c, d in zip(xs, k1, k2, k3, k4))
     return jnp.stack(xs, axis=-1)
 
+
+def rk4_platform(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: float,
+                 substeps: int) -> Array:
+    """RK4 of x' = f(x, u), f on the state's components, in the layout that XLA runs fastest on
+    the default backend (chosen when traced): `rk4_components` on a GPU, where it is 2x the
+    stacked form for the cart-pole (14.9G against 6.9G bare steps/s at 1M envs, H100), and
+    `rk4` on the stacked state on the CPU, where the components cost the cart-pole 1.3-1.8x.
+    The two agree to float32 rounding."""
+    if jax.default_backend() == "cpu":
+        n = x.shape[-1]
+        return rk4(lambda s, a: jnp.stack(f(tuple(s[..., i] for i in range(n)), a), axis=-1),
+                   x, u, dt, substeps)
+    return rk4_components(f, x, u, dt, substeps)
+

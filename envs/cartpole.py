@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4_components
+from envs.base import AnalyticEnv, rk4_platform
 from envs.config import CartpoleConfig
 from envs.inputs import BoxInput
 
@@ -42,7 +42,7 @@ def analytic(cfg: CartpoleConfig) -> AnalyticEnv:
     p = dict(g=cfg.g, m_c=cfg.m_c, m_p=cfg.m_p, l=cfg.l)
 
     def flow(x, u):
-        return rk4_components(lambda s, a: derivative_components(s, a, **p), x, u, cfg.dt, n)
+        return rk4_platform(lambda s, a: derivative_components(s, a, **p), x, u, cfg.dt, n)
 
     return AnalyticEnv(flow, name="cartpole", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4_components
+from envs.base import AnalyticEnv, rk4_platform
 from envs.config import SpacecraftConfig
 from envs.inputs import BallInput
 
@@ -39,7 +39,7 @@ def analytic(cfg: SpacecraftConfig) -> AnalyticEnv:
     J = tuple(cfg.J)
 
     def flow(x, u):
-        return rk4_components(lambda s, a: derivative_components(s, a, J=J), x, u, cfg.dt, n)
+        return rk4_platform(lambda s, a: derivative_components(s, a, J=J), x, u, cfg.dt, n)
 
     return AnalyticEnv(flow, name="spacecraft", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)

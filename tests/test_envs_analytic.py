@@ -5,6 +5,8 @@ Tolerance (CASES.md): one step within 1e-4 relative of the exact flow with the i
 float32 check at 1e-5 * max(||x_exact||, 1) + 1e-5 (float32 rounding of O(10) states is ~1e-6).
 Measured worst cases are in the module docstrings of envs/cartpole.py and envs/spacecraft.py.
 """
+import importlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -138,3 +140,20 @@ def test_box_map_cartpole_extremes():
     box = envs.dynamics("cartpole").input_set
     assert np.allclose(np.asarray(box.to_physical(np.array([[-1.0], [1.0], [0.0], [7.0]]))).ravel(),
                        [-20, 20, 0, 20])
+
+
+@pytest.mark.parametrize("name", ["cartpole", "spacecraft"])
+def test_rk4_on_components_equals_rk4_on_the_stacked_state(name):
+    from envs.base import rk4, rk4_components
+    mod = importlib.import_module(f"envs.{name}")
+    cfg = envs.config(name)
+    p = dict(g=cfg.g, m_c=cfg.m_c, m_p=cfg.m_p, l=cfg.l) if name == "cartpole" else dict(J=tuple(cfg.J))
+    env = envs.dynamics(name)
+    x = 2.0 * jax.random.normal(jax.random.PRNGKey(0), (256, env.n_state))
+    u = env.input_set.to_physical(jax.random.uniform(jax.random.PRNGKey(1), (256, env.action_size),
+                                                     minval=-1.0, maxval=1.0))
+    stacked = rk4(lambda s, a: mod.derivative(s, a, **p), x, u, cfg.dt, 2)
+    parts = rk4_components(lambda s, a: mod.derivative_components(s, a, **p), x, u, cfg.dt, 2)
+    np.testing.assert_allclose(np.asarray(parts), np.asarray(stacked), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(env.flow(x, u)), np.asarray(
+        rk4(lambda s, a: mod.derivative(s, a, **p), x, u, cfg.dt, 1)), rtol=1e-5, atol=1e-5)
