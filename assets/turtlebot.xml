@@ -2,11 +2,12 @@
      Not turtlebot-scale (the paper's input bounds are not): wheel radius r = 0.25 m, track
      b = 0.5 m (wheel centres at y = +-0.25), so the wheel speeds (v -+ omega b / 2) / r stay
      under 75 rad/s. Two driven sphere wheels with velocity servos (kv = 40 N m s, torque <= 25 N m,
-     armature 0.2 so the explicit integrator is stable at 5 ms), and two frictionless passive
-     casters (condim 1), one ahead of and one behind the axle: at |v| up to 15 m/s a single caster
-     lets the chassis pitch over under the load transfer m a h / d. The centre of mass sits 0.1 m
-     above the ground for the same reason. Wheel friction mu = 1.5, so |acceleration| <= mu g.
-     The wheel-speed map lives in envs/mjx.py and reads r and b from the geoms below. -->
+     armature 0.2 so the explicit integrator is stable at 5 ms). The chassis moves in the plane
+     (slides x, y, a vertical slide z for the wheels' load, and yaw): with a free joint it pitched
+     over and tumbled at the input limits (full speed from rest is a = mu g = 14.7 m/s^2 of load
+     transfer), which the unicycle it stands for cannot do. Wheel friction mu = 1.5, so
+     |acceleration| <= mu g. The wheel-speed map lives in envs/mjx.py and reads r and b from the
+     geoms below. -->
 <mujoco model="turtlebot">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="0.005" gravity="0 0 -9.81" integrator="Euler" iterations="4" ls_iterations="6"/>
@@ -20,11 +21,12 @@
     <light pos="0 -3 5" dir="0 0.5 -1" diffuse="0.9 0.9 0.9"/>
     <geom name="floor" type="plane" size="40 40 0.1" pos="15 10 0" rgba="0.85 0.85 0.8 1"/>
     <body name="chassis" pos="0 0 0.25">
-      <freejoint name="root"/>
+      <joint name="root_x" type="slide" axis="1 0 0"/>
+      <joint name="root_y" type="slide" axis="0 1 0"/>
+      <joint name="root_z" type="slide" axis="0 0 1"/>
+      <joint name="root_yaw" type="hinge" axis="0 0 1"/>
       <inertial pos="0 0 -0.15" mass="6.0" diaginertia="0.12 0.3 0.4"/>
       <geom name="chassis" type="box" size="0.45 0.15 0.04" pos="0 0 -0.13" rgba="0.2 0.2 0.25 1" contype="0" conaffinity="0"/>
-      <geom name="caster_front" type="sphere" size="0.06" pos="0.4 0 -0.19" condim="1" priority="1" rgba="0.6 0.6 0.6 1"/>
-      <geom name="caster_rear" type="sphere" size="0.06" pos="-0.4 0 -0.19" condim="1" priority="1" rgba="0.6 0.6 0.6 1"/>
       <body name="wheel_left" pos="0 0.25 0">
         <joint name="wheel_left" type="hinge" axis="0 1 0" armature="0.2"/>
         <inertial pos="0 0 0" mass="0.5" diaginertia="0.01 0.0156 0.01"/>

@@ -111,41 +111,25 @@ def _spacecraft(cfg):
 
 # -- turtlebot --------------------------------------------------------------------------------
 
-def _yaw(quat):
-    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
-    return jnp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _wrap(a):
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
-
-
 def _turtlebot(cfg):
     m = load_model("turtlebot")
     radius = float(m.geom("wheel_left").size[0])
     track = float(m.body("wheel_left").pos[1] - m.body("wheel_right").pos[1])
-    z0 = float(m.body("chassis").pos[2])
     jl, jr = m.joint("wheel_left").qposadr[0], m.joint("wheel_right").qposadr[0]
     wheel_max = (cfg.v_max + cfg.omega_max * track / 2) / radius
     m.actuator_ctrlrange[:] = [-wheel_max, wheel_max]
 
+    # qpos = (x, y, z offset, yaw, wheel angles): planar joints, so theta is the yaw hinge's
+    # angle, unwrapped like the analytic model's.
     def to_qpos_qvel(x):
-        half = 0.5 * x[2]
-        qpos = jnp.zeros(m.nq).at[:7].set(
-            jnp.stack([x[0], x[1], z0, jnp.cos(half), 0.0 * half, 0.0 * half, jnp.sin(half)]))
+        qpos = jnp.zeros(m.nq).at[0].set(x[0]).at[1].set(x[1]).at[3].set(x[2])
         return qpos, jnp.zeros(m.nv)
 
     def to_state(d, prev):
-        yaw = _yaw(d.qpos[3:7])
-        # theta is unwrapped, like the analytic model: accumulate the wrapped yaw increment.
-        theta = yaw if prev is None else prev[2] + _wrap(yaw - prev[2])
-        return jnp.stack([d.qpos[0], d.qpos[1], theta])
+        return jnp.stack([d.qpos[0], d.qpos[1], d.qpos[3]])
 
     def from_state(d, x):
-        half = 0.5 * x[2]
-        qpos = d.qpos.at[0].set(x[0]).at[1].set(x[1]).at[3:7].set(
-            jnp.stack([jnp.cos(half), 0.0 * half, 0.0 * half, jnp.sin(half)]))
-        return qpos, d.qvel
+        return d.qpos.at[0].set(x[0]).at[1].set(x[1]).at[3].set(x[2]), d.qvel
 
     def to_ctrl(u):
         v, om = u[0], u[1]

@@ -71,3 +71,26 @@ def test_mjx_full_stack_vmap():
         s = step(s, jnp.ones((2, 3)))
     assert s.obs.shape == (2, 4) and np.all(np.isfinite(np.asarray(s.obs)))
     assert np.all(np.asarray(s.info["step"]) == 1)  # auto-reset after 2 steps
+
+
+def test_mjx_turtlebot_stays_planar_and_finite_at_the_input_limits():
+    # Full-speed commands: straight, spinning both ways, reversing. The chassis moves in the
+    # plane (it used to pitch over and tumble on a free joint, then go non-finite), and the states
+    # stay finite. Turning at 15 rad/s at 15 m/s asks for 225 m/s^2 of centripetal acceleration
+    # against mu g = 14.7: the wheels skid, and their contacts chatter (the chassis hops by up to
+    # about 0.4 m on its vertical slide at 5 ms steps); bounded, and flat again when driving straight.
+    env = envs.dynamics("turtlebot", "mjx", initial={"x": (2, 2), "y": (3, 3), "theta": (0.0, 0.0)})
+    acts = jnp.asarray(np.repeat(np.array([[1, 0], [1, 1], [1, -1], [-1, 1], [-1, 0]], np.float32), 20, 0))
+    s = env.reset(jax.random.PRNGKey(0))
+
+    def body(s, a):
+        s = env.step(s, a)
+        return s, (s.obs, s.pipeline_state.qpos[2])
+
+    _, (x, z) = jax.jit(lambda s: jax.lax.scan(body, s, acts))(s)
+    x, z = np.asarray(x), np.asarray(z)
+    assert np.all(np.isfinite(x)) and np.abs(z).max() < 0.5
+    assert np.abs(z[:20]).max() < 0.01 and np.abs(z[-5:]).max() < 0.01
+    speed = np.linalg.norm(x[19, :2] - x[18, :2]) / env.dt  # after 2 s of full speed ahead
+    assert abs(speed - 15.0) < 0.5, speed
+    assert abs(x[19, 2]) < 0.05  # straight: no yaw
