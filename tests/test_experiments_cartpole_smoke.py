@@ -30,6 +30,13 @@ def _figure_module():
     return mod
 
 
+def _report_module():
+    spec = importlib.util.spec_from_file_location("experiments_report", os.path.join(ROOT, "experiments", "report.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def test_configs_exist():
     names = {os.path.basename(p) for p in CONFIGS}
     assert {"cartpole.toml", "cartpole_time_unaware.toml", "cartpole_funnel.toml",
@@ -57,3 +64,12 @@ def test_config_smoke(path, tmp_path):
     if os.path.basename(path) == "cartpole.toml":
         out = _figure_module().draw(str(tmp_path), str(tmp_path / "fig.png"))
         assert os.path.getsize(out) > 0
+        # the disturbance curve, merged into a JSON that already holds another case's curve
+        kept = {"case": "turtlebot", "episodes": 4, "margin": 0.5, "points": [{"bound": 0.0, "satisfaction": 1.0}]}
+        curves = tmp_path / "disturbance.json"
+        curves.write_text(json.dumps([kept]))
+        _report_module().main(["robustness", str(tmp_path), "--bounds", "0,0.01", "--episodes", "4", "--merge",
+                               "--json", str(curves), "--out", str(tmp_path / "disturbance.png")])
+        got = json.loads(curves.read_text())
+        assert [c["case"] for c in got] == ["turtlebot", "cartpole"] and got[0] == kept
+        assert [p["bound"] for p in got[1]["points"]] == [0.0, 0.01]
