@@ -53,10 +53,8 @@ def wrap(env, reward_cfg, spec, until: str = "paper"):
                            reward_cfg.funnel_rate)
     elif reward_cfg.kind == "sparse":
         env = SparseRobustness(env, spec, until)
-    if reward_cfg.scale != 1.0:
-        env = Scaled(env, reward_cfg.scale)
-    if reward_cfg.floor is not None:
-        env = Floored(env, reward_cfg.floor)
+    if reward_cfg.scale != 1.0 or reward_cfg.floor is not None:
+        env = Scaled(env, reward_cfg.scale, reward_cfg.floor)
     return env
 
 
@@ -181,30 +179,22 @@ class SparseRobustness(_Wrapper):
                          info={**s.info, "history": h})
 
 
-class Floored(_Wrapper):
-    """r = max(r, floor): far outside the tube the signed distance saturates, so the critic's
-    targets stay bounded (a runaway cart or a spinning pendulum no longer dominates them)."""
-
-    def __init__(self, env, floor):
-        super().__init__(env)
-        self.floor = float(floor)
-
-    def reset(self, rng):
-        return self.env.reset(rng)
-
-    def step(self, state, action):
-        s = self.env.step(state, action)
-        return s.replace(reward=jnp.maximum(s.reward, jnp.asarray(self.floor, s.reward.dtype)))
-
-
 class Scaled(_Wrapper):
-    def __init__(self, env, scale):
+    """r = max(scale * r, floor) (floor None: no bound). The floor saturates the signed distance far
+    outside the tube, so the critic's targets stay bounded (a runaway cart or a spinning pendulum
+    no longer dominates them)."""
+
+    def __init__(self, env, scale, floor=None):
         super().__init__(env)
         self.scale = float(scale)
+        self.floor = None if floor is None else float(floor)
 
     def reset(self, rng):
         return self.env.reset(rng)
 
     def step(self, state, action):
         s = self.env.step(state, action)
-        return s.replace(reward=s.reward * self.scale)
+        r = s.reward * self.scale
+        if self.floor is not None:
+            r = jnp.maximum(r, jnp.asarray(self.floor, r.dtype))
+        return s.replace(reward=r)
