@@ -201,6 +201,11 @@ def rk4_components(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: f
     return jnp.stack(xs, axis=-1)
 
 
+def on_stacked(f: Callable[[tuple, Array], tuple], x: Array, u: Array) -> Array:
+    """A derivative on the state's components, applied to the stacked state [..., n]."""
+    return jnp.stack(f(tuple(x[..., i] for i in range(x.shape[-1])), u), axis=-1)
+
+
 def rk4_platform(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: float,
                  substeps: int) -> Array:
     """RK4 of x' = f(x, u), f on the state's components, in the layout that XLA runs fastest on
@@ -209,8 +214,6 @@ def rk4_platform(f: Callable[[tuple, Array], tuple], x: Array, u: Array, dt: flo
     `rk4` on the stacked state on the CPU, where the components cost the cart-pole 1.3-1.8x.
     The two agree to float32 rounding."""
     if jax.default_backend() == "cpu":
-        n = x.shape[-1]
-        return rk4(lambda s, a: jnp.stack(f(tuple(s[..., i] for i in range(n)), a), axis=-1),
-                   x, u, dt, substeps)
+        return rk4(lambda s, a: on_stacked(f, s, a), x, u, dt, substeps)
     return rk4_components(f, x, u, dt, substeps)
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4_platform
+from envs.base import AnalyticEnv, on_stacked, rk4_platform
 from envs.config import CartpoleConfig
 from envs.inputs import BoxInput
 
@@ -29,8 +29,7 @@ def derivative_components(s, u, *, g, m_c, m_p, l):
 
 def derivative(s, u, *, g, m_c, m_p, l):
     """x' = f(x, u) on a stacked state [..., 4]."""
-    parts = tuple(s[..., i] for i in range(4))
-    return jnp.stack(derivative_components(parts, u, g=g, m_c=m_c, m_p=m_p, l=l), axis=-1)
+    return on_stacked(lambda c, a: derivative_components(c, a, g=g, m_c=m_c, m_p=m_p, l=l), s, u)
 
 
 def input_set(cfg: CartpoleConfig) -> BoxInput:

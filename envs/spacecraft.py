@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.base import AnalyticEnv, rk4_platform
+from envs.base import AnalyticEnv, on_stacked, rk4_platform
 from envs.config import SpacecraftConfig
 from envs.inputs import BallInput
 
@@ -27,7 +27,7 @@ def derivative_components(w, u, *, J):
 
 def derivative(w, u, *, J):
     """omega' = f(omega, u) on a stacked state [..., 3]."""
-    return jnp.stack(derivative_components(tuple(w[..., i] for i in range(3)), u, J=J), axis=-1)
+    return on_stacked(lambda c, a: derivative_components(c, a, J=J), w, u)
 
 
 def input_set(cfg: SpacecraftConfig) -> BallInput:
