@@ -23,7 +23,9 @@ the same judge as our runs. It stops at the first 100% evaluation or when the ti
 The clock starts before the task is built (tube synthesis, JIT of the env and evaluator, SB3's set
 up are in it; the imports of torch and jax are not, a few seconds in SB3's favour). The budget is
 ``--budget-s``, by default 10x our time to satisfaction (``--ours-s``, else the median of
-benchmarks/results/time_to_satisfaction.json for a config of the same name), else 600 s.
+benchmarks/results/time_to_satisfaction.json for a config of the same name: cold starts, every XLA
+compilation in the time), else 600 s. The speedup is also given against our warm-cache time
+(time_to_satisfaction_warm.json, where it exists).
 Writes benchmarks/results/sb3_head_to_head[_quick].json (or --out).
 """
 from __future__ import annotations
@@ -144,8 +146,11 @@ def jax_policy_from_sb3(model, features):
     return policy, params
 
 
-def ours_time(config: str) -> float | None:
-    path = HERE / "results" / "time_to_satisfaction.json"
+def ours_time(config: str, which: str = "cold") -> float | None:
+    """Our median time to satisfaction for a config of this name, from the committed
+    time_to_satisfaction.json (cold: every compilation in the time) or _warm.json (the compile
+    cache filled by an earlier run)."""
+    path = HERE / "results" / ("time_to_satisfaction.json" if which == "cold" else "time_to_satisfaction_warm.json")
     if not path.is_file():
         return None
     try:
@@ -275,6 +280,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     rows = []
     for c in configs:
         ours = a.ours_s if a.ours_s is not None else ours_time(c)
+        ours_warm = None if a.ours_s is not None else ours_time(c, "warm")
         budget = a.budget_s if a.budget_s is not None else (30.0 if a.quick else
                                                             (10.0 * ours if ours else DEFAULT_BUDGET_S))
         runs = []
@@ -299,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
             "sb3_final_satisfaction_median": float(np.median([r["final_satisfaction"] or 0.0 for r in runs])),
             "speedup_ours_vs_sb3": (med / ours) if ours and math.isfinite(med) else None,
             "speedup_lower_bound": (budget / ours) if ours and not math.isfinite(med) else None,
+            "ours_warm_s": ours_warm,
+            "speedup_warm": (med / ours_warm) if ours_warm and math.isfinite(med) else None,
             "runs": runs,
         })
     result = {
@@ -312,7 +320,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
         "summary": {r["name"]: (f"SB3 100% in {r['sb3_median_time_to_satisfaction_s']:.1f} s"
                                 if r["sb3_median_time_to_satisfaction_s"] is not None else
                                 f"SB3 {100 * r['sb3_final_satisfaction_median']:.1f}% after {r['budget_s']:.0f} s")
-                    + (f" vs ours {r['ours_s']:.1f} s" if r["ours_s"] else "") for r in rows},
+                    + (f" vs ours {r['ours_s']:.1f} s" if r["ours_s"] else "")
+                    + (f" ({r['ours_warm_s']:.1f} s with a warm compile cache)" if r["ours_warm_s"] else "")
+                    for r in rows},
         "configs": rows,
     }
     out = Path(a.out) if a.out else HERE / "results" / f"sb3_head_to_head{'_quick' if a.quick else ''}.json"

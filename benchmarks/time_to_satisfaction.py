@@ -14,6 +14,11 @@ the imports, the tube synthesis, every JIT compilation and every evaluation. ``p
 the whole process as seen from here (interpreter start to exit). A seed that never gets there
 within the config's ``run.total_steps`` counts as infinite (null in the JSON) in the median.
 
+``--compile-cache cold`` (default): each run gets a fresh, empty ``run.compile_cache`` folder, so
+every XLA compilation is in its time, as in a first run on a new machine. ``warm``: the runs share
+one folder per config, filled first by an untimed run of the first seed (``warmup`` in the JSON);
+the timed runs then load the compiled functions (the rerun of a config, another seed, a resume).
+
 ``--vmap-seeds``: one process per config trains all the seeds at once (``sac.num_seeds``, vmapped;
 seed i is ``run.seed + i``, so the seeds must be consecutive) and stops when every seed is at
 100%; a seed's time is the first evaluation at which it alone is at 100% (``seeds.csv``). The
@@ -84,11 +89,16 @@ def first_satisfaction(metrics_csv: Path) -> dict:
 
 
 def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *, timeout: float | None,
-             final_eval: bool) -> dict:
+             final_eval: bool, compile_cache: Path | None = None) -> dict:
+    """One timed run. ``compile_cache``: its ``run.compile_cache`` folder (default: a fresh one
+    next to the run directory, emptied first: a cold start)."""
     if run_dir.exists():
         shutil.rmtree(run_dir)
+    if compile_cache is None:
+        compile_cache = run_dir.parent / f"{run_dir.name}.xla"
+        shutil.rmtree(compile_cache, ignore_errors=True)
     cmd = [sys.executable, "-m", "stt_rl.train", config, "run.stop_at_satisfaction=true", f"run.seed={seed}",
-           f"run.out_dir={run_dir}", *overrides]
+           f"run.out_dir={run_dir}", f"run.compile_cache={compile_cache}", *overrides]
     if not final_eval:
         cmd.append("--no-eval")
     run_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -127,11 +137,11 @@ def first_satisfaction_per_seed(seeds_csv: Path, seeds: Sequence[int]) -> list[d
 
 
 def run_vmapped(config: str, seeds: Sequence[int], run_dir: Path, overrides: Sequence[str], *,
-                timeout: float | None, final_eval: bool) -> list[dict]:
+                timeout: float | None, final_eval: bool, compile_cache: Path | None = None) -> list[dict]:
     if list(seeds) != list(range(seeds[0], seeds[0] + len(seeds))):
         raise ValueError(f"--vmap-seeds needs consecutive seeds, got {list(seeds)}")
     rec = run_seed(config, seeds[0], run_dir, [*overrides, f"sac.num_seeds={len(seeds)}"],
-                   timeout=timeout, final_eval=final_eval)
+                   timeout=timeout, final_eval=final_eval, compile_cache=compile_cache)
     per = first_satisfaction_per_seed(run_dir / "seeds.csv", seeds)
     shared = {k: rec[k] for k in ("command", "returncode", "process_wall_s") if k in rec}
     return [{**p, **shared, "vmapped_seeds": len(seeds)} for p in per]
@@ -172,6 +182,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--final-eval", action="store_true", help="let each run do its final evaluation too")
     p.add_argument("--vmap-seeds", action="store_true",
                    help="train the seeds together in one process per config (sac.num_seeds)")
+    p.add_argument("--compile-cache", choices=("cold", "warm"), default="cold",
+                   help="cold: every run compiles from scratch; warm: an untimed first run fills the "
+                        "persistent compilation cache that the timed runs load")
     p.add_argument("--out", default=None, help="results JSON")
     a = p.parse_args(argv)
     configs = [c for c in a.configs.split(",") if c] or ([str(QUICKSTART)] if a.quick else default_configs())
@@ -187,12 +200,22 @@ def main(argv: Sequence[str] | None = None) -> dict:
         for c in configs:
             stem = Path(c).stem
             runs = []
+            cache, warmup = None, None
+            if a.compile_cache == "warm":
+                cache = runs_dir / f"{stem}.xla"
+                shutil.rmtree(cache, ignore_errors=True)
+                warm = [*overrides, f"sac.num_seeds={len(seeds)}"] if a.vmap_seeds else list(overrides)
+                warmup = run_seed(c, seeds[0], runs_dir / f"{stem}_warmup", warm, timeout=a.timeout,
+                                  final_eval=False, compile_cache=cache)
+                warmup = {k: warmup[k] for k in ("command", "returncode", "process_wall_s",
+                                                 "time_to_satisfaction_s") if k in warmup}
+                print(f"{stem} warm-up (untimed): process {warmup['process_wall_s']:.1f} s", file=sys.stderr)
             if a.vmap_seeds:
                 recs = run_vmapped(c, seeds, runs_dir / f"{stem}_seeds", overrides, timeout=a.timeout,
-                                   final_eval=a.final_eval)
+                                   final_eval=a.final_eval, compile_cache=cache)
             else:
                 recs = (run_seed(c, s, runs_dir / f"{stem}_seed{s}", overrides, timeout=a.timeout,
-                                 final_eval=a.final_eval) for s in seeds)
+                                 final_eval=a.final_eval, compile_cache=cache) for s in seeds)
             for rec in recs:
                 s = rec["seed"]
                 t = rec["time_to_satisfaction_s"]
@@ -202,7 +225,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
                                               f"rc {rec['returncode']})") + f"; process {rec['process_wall_s']:.1f} s",
                       file=sys.stderr, flush=True)
                 runs.append(rec)
-            rows.append({"config": os.path.relpath(c, ROOT), "name": stem, **summarize_config(runs), "runs": runs})
+            rows.append({"config": os.path.relpath(c, ROOT), "name": stem, **summarize_config(runs),
+                         **({"warmup": warmup} if warmup else {}), "runs": runs})
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -213,6 +237,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         jax_v, device = None, None
     result = {
         "benchmark": "time_to_satisfaction", "quick": a.quick, "seeds": seeds, "overrides": overrides,
+        "compile_cache": a.compile_cache,
         "vmapped_seeds": a.vmap_seeds,
         "machine": {"host": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "loadavg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
@@ -226,7 +251,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
         f = lambda v: "-" if v is None else ("inf" if v == math.inf else f"{v:.1f}")
         print(f"{r['name']:28s} {r['seeds']:5d} {r['reached']:7d} {f(r['median_s']):>9s} {f(r['min_s']):>7s} "
               f"{f(r['max_s']):>7s}")
-    out = Path(a.out) if a.out else HERE / "results" / f"time_to_satisfaction{'_quick' if a.quick else ''}.json"
+    name = "time_to_satisfaction" + ("_warm" if a.compile_cache == "warm" else "") + ("_quick" if a.quick else "")
+    out = Path(a.out) if a.out else HERE / "results" / f"{name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def clean(x):

@@ -200,6 +200,11 @@ class RunConfig:
     """Write TensorBoard events to the run directory."""
     figures: bool = True
     """Draw figures at the end of the run."""
+    compile_cache: str = "auto"
+    """JAX's persistent compilation cache for ``python -m stt_rl.train``: a directory, "auto"
+    ($JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/stt-rl/xla) or "" (off). A rerun whose
+    compiled functions have the same shapes and settings (another seed, a resume) loads them
+    instead of compiling again."""
 
 
 @dataclass(frozen=True)

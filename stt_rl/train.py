@@ -25,6 +25,7 @@ import sys
 import time
 import tomllib
 import types
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
 T_START = time.time()
@@ -226,6 +227,11 @@ def _eval_key(seed: int, env_steps: int):
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 0xE7A1), env_steps)
 
 
+def _import_tensorboard():
+    from tensorboardX import SummaryWriter
+    return SummaryWriter
+
+
 def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None) -> dict:
     from stt_rl import checkpoint as ckpt
     from stt_rl.evaluate import make_evaluator, summarize
@@ -237,6 +243,12 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     if not resume and lead:
         with open(cfg_path, "w") as f:
             f.write(config_mod.dumps(cfg))
+    # TensorBoard's import (~0.2-1.3 s) runs in a thread, under the tube synthesis and the XLA
+    # compilations (which release the GIL); the writer is first needed after the first chunk.
+    tb_pool = tb_import = None
+    if cfg.run.tensorboard and lead:
+        tb_pool = ThreadPoolExecutor(1, thread_name_prefix="stt-rl-tensorboard")
+        tb_import = tb_pool.submit(_import_tensorboard)
     task = build_task(cfg, run_dir)
     trainer = build_trainer(cfg, task.train_env, task.tube)
     N = cfg.sac.num_envs
@@ -274,9 +286,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         last_sat = None
 
     writer = None
-    if cfg.run.tensorboard and lead:
-        from tensorboardX import SummaryWriter
-        writer = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=chunk * per_chunk if resume else None)
 
     t_run = time.time()
     wall = lambda: wall_offset + time.time() - t_start
@@ -324,6 +333,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                                     "seed": cfg.run.seed + i, "eval_satisfaction": _fmt(float(sm["satisfaction"])),
                                     "eval_robustness_mean": _fmt(float(sm["robustness_mean"])),
                                     "eval_robustness_min": _fmt(float(sm["robustness_min"]))})
+        if tb_import is not None and writer is None:
+            writer = tb_import.result()(os.path.join(run_dir, "tb"),
+                                        purge_step=chunk_start * per_chunk if resume else None)
         if writer is not None:
             for k in METRIC_COLUMNS[1:]:
                 v = row.get(k)
@@ -352,8 +364,38 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             break
     if writer is not None:
         writer.close()
+    if tb_pool is not None:
+        tb_pool.shutdown()
     mgr.close()
     return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall()}
+
+
+def use_compile_cache(setting: str) -> str | None:
+    """Point JAX's persistent compilation cache at ``run.compile_cache`` ("auto", a directory, or
+    "" for off); returns the directory in use. Functions that compile in over 0.2 s are stored
+    there, keyed by their program, shapes, flags and jax version."""
+    from jax.experimental.compilation_cache import compilation_cache as cc
+
+    if setting == "":
+        jax.config.update("jax_enable_compilation_cache", False)
+        cc.reset_cache()
+        return None
+    if setting == "auto":
+        path = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.join("~", ".cache", "stt-rl", "xla")
+    else:
+        path = setting
+    path = os.path.abspath(os.path.expanduser(path))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise config_mod.ConfigError(f"run.compile_cache: cannot create {path}: {e.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise config_mod.ConfigError(f"run.compile_cache: {path} is not writable")
+    jax.config.update("jax_enable_compilation_cache", True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    cc.reset_cache()  # JAX decides once per process whether to use the cache: decide again
+    return path
 
 
 def main(argv=None) -> int:
@@ -393,6 +435,7 @@ def main(argv=None) -> int:
             ck = os.path.join(run_dir, "checkpoints")
             if os.path.isdir(ck) and os.listdir(ck):
                 p.error(f"{run_dir} already holds a run: resume it with --resume {run_dir}, or set run.out_dir")
+        use_compile_cache(cfg.run.compile_cache)
         result = train(cfg, run_dir, resume=bool(a.resume))
     except config_mod.ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)

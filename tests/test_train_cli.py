@@ -46,6 +46,34 @@ def full_run(tmp_path_factory):
     return d, out, so, se
 
 
+def test_compile_cache_holds_the_run(tmp_path):
+    """run.compile_cache: the first run stores its compiled chunk, evaluator and init; a second
+    run of the same shapes (another seed) loads them: nothing new is written."""
+    cache = tmp_path / "xla"
+    args = ["experiments/quickstart.toml", *TINY, "run.total_steps=1600", f"run.compile_cache={cache}",
+            "run.tensorboard=false"]
+    p = _train([*args, f"run.out_dir={tmp_path / 'a'}", "--no-eval"])
+    _, se = p.communicate(timeout=900)
+    assert p.returncode == 0, se[-4000:]
+    first = sorted(os.listdir(cache))
+    assert any(n.startswith("jit_chunk_local") for n in first), first
+    assert any(n.startswith("jit_evaluate") for n in first), first
+    p = _train([*args, f"run.out_dir={tmp_path / 'b'}", "run.seed=1", "--no-eval"])
+    _, se = p.communicate(timeout=900)
+    assert p.returncode == 0, se[-4000:]
+    assert sorted(os.listdir(cache)) == first
+
+
+def test_compile_cache_bad_dir_is_a_config_error(tmp_path):
+    from stt_rl.train import use_compile_cache
+    from stt_rl.config import ConfigError
+
+    f = tmp_path / "file"
+    f.write_text("")
+    with pytest.raises(ConfigError, match="run.compile_cache"):
+        use_compile_cache(str(f / "sub"))
+
+
 def test_run_dir_holds_everything(full_run):
     _, out, so, se = full_run
     for f in ("config.toml", "tube.json", "metrics.csv", "eval.json", "eval.md", "eval.npz",

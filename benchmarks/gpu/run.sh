@@ -7,7 +7,8 @@
 #       cartpole: time to satisfaction of the cart-pole, seeds 0-2
 #       all:    time to satisfaction of the case studies in CASES (default all three), seeds 0-2
 #               vmapped in one process each (--vmap-seeds), then the cost model's COST_AXES
-#               (default: updates per step) and ceilings
+#               (default: updates per step) and ceilings. CACHE=warm: each case's compile cache is
+#               filled by an untimed run first (--compile-cache warm; results *_warm_gpu.json)
 #       variants: cart-pole training variants (VARIANTS: ';'-separated override lists) side by side on
 #               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
@@ -49,11 +50,13 @@ all)
     for case in ${CASES:-cartpole turtlebot spacecraft}; do
         want=${WANT:-80}; [ "$case" = cartpole ] && want=170
         t=$(left $want); [ "$t" -gt 20 ] || break
-        timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
-            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts \
-            --out "$out/time_to_satisfaction_${case}_gpu.json" 2>&1 | tee -a "$log"
-        tail -n 3 /tmp/tts/${case}_seeds.log >>"$log" 2>/dev/null
-        cp /tmp/tts/${case}_seeds/seeds.csv "$out/${case}_seeds_gpu.csv" 2>/dev/null
+        # warm: the untimed run that fills the cache comes first, under the same per-run timeout
+        cache=${CACHE:-cold}; sfx=$([ "$cache" = warm ] && echo _warm); n=$([ "$cache" = warm ] && echo 2 || echo 1)
+        timeout $((n * t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
+            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts$sfx \
+            --compile-cache "$cache" --out "$out/time_to_satisfaction_${case}${sfx}_gpu.json" 2>&1 | tee -a "$log"
+        tail -n 3 /tmp/tts$sfx/${case}_seeds.log >>"$log" 2>/dev/null
+        cp /tmp/tts$sfx/${case}_seeds/seeds.csv "$out/${case}_seeds${sfx}_gpu.csv" 2>/dev/null
     done
     t=$(left 90)
     [ "$t" -gt 30 ] && [ "${COST_AXES:-updates}" != none ] && timeout "$t" python3 benchmarks/cost_model.py --axes "${COST_AXES:-updates}" --updates 1,4,16,64 \

@@ -3,6 +3,7 @@ functions in a basis on [0, horizon] (basis.py). A jax pytree: coefficient array
 everything else is static, so a tube can be closed over or passed into jitted code."""
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -40,6 +41,28 @@ def _bern_jnp(s, p: int):
     binom = jnp.asarray([math.comb(p, k) for k in range(p + 1)], dtype=s.dtype)
     s = s[..., None]
     return binom * s**i * (1.0 - s) ** (p - i)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _eval_jit(b: Basis, coefs, t, deriv: bool):
+    """gamma(t) from the coefficients: one compiled function per (basis, t shape), so evaluating a
+    tube on concrete times (tables, plots) costs one dispatch, not a compile per jnp op."""
+    p, K, h = b.degree, b.segments, b.span
+    t = jnp.clip(jnp.asarray(t, dtype=jnp.float32), 0.0, b.horizon)
+    k = jnp.clip(jnp.floor(t / h).astype(jnp.int32), 0, K - 1)
+    s = jnp.clip(t / h - k.astype(t.dtype), 0.0, 1.0)
+    S = jnp.asarray(b.span_matrices(), dtype=jnp.float32)  # (K, p+1, n)
+    if deriv:
+        S = p * (S[:, 1:] - S[:, :-1]) / h
+        B = _bern_jnp(s, p - 1)
+    else:
+        B = _bern_jnp(s, p)
+    W = jnp.einsum("...q,...qn->...n", B, S[k])  # basis weights at t
+
+    def ev(c):
+        return jnp.einsum("...n,n...->...", W, c) if c.ndim == 1 else W @ c
+
+    return tuple(ev(c) for c in coefs)
 
 
 @jax.tree_util.register_pytree_node_class
@@ -96,24 +119,7 @@ class Tube:
 
     # ------------------------------------------------------------------ evaluation (jax)
     def _eval(self, t, deriv: bool):
-        b = self.basis
-        p, K, h = b.degree, b.segments, b.span
-        t = jnp.clip(jnp.asarray(t, dtype=jnp.float32), 0.0, b.horizon)
-        k = jnp.clip(jnp.floor(t / h).astype(jnp.int32), 0, K - 1)
-        s = jnp.clip(t / h - k.astype(t.dtype), 0.0, 1.0)
-        S = jnp.asarray(b.span_matrices(), dtype=jnp.float32)  # (K, p+1, n)
-        if deriv:
-            S = p * (S[:, 1:] - S[:, :-1]) / h
-            B = _bern_jnp(s, p - 1)
-        else:
-            B = _bern_jnp(s, p)
-        Sk = S[k]  # (..., q, n)
-        W = jnp.einsum("...q,...qn->...n", B, Sk)  # basis weights at t
-
-        def ev(c):
-            return jnp.einsum("...n,n...->...", W, c) if c.ndim == 1 else W @ c
-
-        return tuple(ev(c) for c in self.coefs)
+        return _eval_jit(self.basis, self.coefs, t, deriv)
 
     def at(self, t):
         """rect: (lower [..., d], upper [..., d]); ball: (center [..., d], radius [...]).
