@@ -115,21 +115,23 @@ def _turtlebot(cfg):
     m = load_model("turtlebot")
     radius = float(m.geom("wheel_left").size[0])
     track = float(m.body("wheel_left").pos[1] - m.body("wheel_right").pos[1])
-    jl, jr = m.joint("wheel_left").qposadr[0], m.joint("wheel_right").qposadr[0]
+    # (x, y, theta) are the planar joints root_x, root_y and root_yaw (theta unwrapped like the
+    # analytic model's); root_z carries the wheels' load, the rest are the wheel angles.
+    ix, iy, ith = (int(m.joint(j).qposadr[0]) for j in ("root_x", "root_y", "root_yaw"))
     wheel_max = (cfg.v_max + cfg.omega_max * track / 2) / radius
     m.actuator_ctrlrange[:] = [-wheel_max, wheel_max]
 
-    # qpos = (x, y, z offset, yaw, wheel angles): planar joints, so theta is the yaw hinge's
-    # angle, unwrapped like the analytic model's.
+    def put(qpos, x):
+        return qpos.at[ix].set(x[0]).at[iy].set(x[1]).at[ith].set(x[2])
+
     def to_qpos_qvel(x):
-        qpos = jnp.zeros(m.nq).at[0].set(x[0]).at[1].set(x[1]).at[3].set(x[2])
-        return qpos, jnp.zeros(m.nv)
+        return put(jnp.zeros(m.nq), x), jnp.zeros(m.nv)
 
     def to_state(d, prev):
-        return jnp.stack([d.qpos[0], d.qpos[1], d.qpos[3]])
+        return jnp.stack([d.qpos[ix], d.qpos[iy], d.qpos[ith]])
 
     def from_state(d, x):
-        return d.qpos.at[0].set(x[0]).at[1].set(x[1]).at[3].set(x[2]), d.qvel
+        return put(d.qpos, x), d.qvel
 
     def to_ctrl(u):
         v, om = u[0], u[1]
@@ -142,7 +144,6 @@ def _turtlebot(cfg):
         name="turtlebot", state_names=turtlebot.STATE_NAMES, input_set=turtlebot.input_set(cfg),
         dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)
     env.wheel_radius, env.track = radius, track
-    del jl, jr
     return env
 
 
