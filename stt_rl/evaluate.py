@@ -223,6 +223,14 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=None, help="rng seed of the initial states")
     p.add_argument("--no-figures", action="store_true")
     a = p.parse_args(argv)
+    from stt_rl import config as config_mod
+    from stt_rl.train import use_compile_cache
+
+    try:  # the run's compile cache: what its final evaluation compiled loads from there
+        use_compile_cache(config_mod.load(os.path.join(a.run_dir, "config.toml")).run.compile_cache)
+    except config_mod.ConfigError as e:
+        print(f"config error: {e}", file=sys.stderr)
+        return 2
     s = evaluate_run(a.run_dir, episodes=a.episodes, out=a.out, checkpoint=a.checkpoint,
                      seed=a.seed, figures=not a.no_figures)
     print(f"satisfaction {100 * s['satisfaction']:.1f}% over {s['episodes']} rollouts, "

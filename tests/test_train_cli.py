@@ -64,6 +64,30 @@ def test_compile_cache_holds_the_run(tmp_path):
     assert sorted(os.listdir(cache)) == first
 
 
+def test_compile_cache_auto_and_off(tmp_path, monkeypatch):
+    import jax
+    from stt_rl.train import use_compile_cache
+
+    keys = ("jax_enable_compilation_cache", "jax_compilation_cache_dir",
+            "jax_persistent_cache_min_compile_time_secs")
+    saved = {k: getattr(jax.config, k) for k in keys}
+    try:
+        monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "env"))
+        assert use_compile_cache("auto") == str(tmp_path / "env")
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "env")
+        monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+        monkeypatch.setenv("HOME", str(tmp_path / "home"))
+        assert use_compile_cache("auto") == str(tmp_path / "home" / ".cache" / "stt-rl" / "xla")
+        assert use_compile_cache(str(tmp_path / "mine")) == str(tmp_path / "mine")
+        assert (tmp_path / "mine").is_dir()
+        assert use_compile_cache("") is None and not jax.config.jax_enable_compilation_cache
+    finally:
+        for k, v in saved.items():
+            jax.config.update(k, v)
+        from jax.experimental.compilation_cache import compilation_cache as cc
+        cc.reset_cache()
+
+
 def test_compile_cache_bad_dir_is_a_config_error(tmp_path):
     from stt_rl.train import use_compile_cache
     from stt_rl.config import ConfigError
