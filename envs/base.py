@@ -162,6 +162,11 @@ class AnalyticEnv(DynamicsEnv):
     def step(self, state: State, action: Array) -> State:
         u = self.input_set.to_physical(action)
         x = self._flow(state.obs[..., :self.n_state], u)
+        if jax.default_backend() == "cpu":
+            # One materialized next state: XLA:CPU otherwise fuses the flow into each consumer of
+            # it (the tube reward, the NaN guard, the auto-reset) and computes it again in each,
+            # which cost the turtlebot's unicycle (sin, cos, sinc) 1.3-1.5x of its steps/s.
+            x = jax.lax.optimization_barrier(x)
         info = dict(state.info)
         info["u"] = u
         info["step"] = state.info["step"] + 1

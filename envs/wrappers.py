@@ -171,11 +171,6 @@ class TubeReward(Wrapper):
 
     def step(self, state, action):
         new = self.env.step(state, action)
-        if jax.default_backend() == "cpu":
-            # One materialized next state: XLA:CPU otherwise fuses the dynamics into each consumer
-            # of it (this reward, the NaN guard, the auto-reset) and computes them again in each,
-            # which cost the turtlebot's unicycle (sin, cos, sinc) 1.3-1.5x of its steps/s.
-            new = new.replace(obs=jax.lax.optimization_barrier(new.obs))
         scored = new if self.at == "next" else state
         r = self.tube_reward(scored.obs, scored.info["step"])
         return new.replace(reward=new.reward + r.astype(new.reward.dtype))
