@@ -248,3 +248,26 @@ def load_spec(path: str | Path) -> Spec:
     except OSError as e:
         raise SpecError(f"cannot read spec file: {e.strerror}", path=str(p)) from None
     return spec_from_toml(text, source=str(p))
+
+
+def as_spec(spec: "Spec | str | Path") -> Spec:
+    """``spec`` itself when it is a Spec (or has the Spec attributes variables, horizon and
+    formula), else the spec file at that path, read with errors that name the file: one that
+    cannot be read or is not UTF-8 text is a SpecError too."""
+    if isinstance(spec, (str, Path)):
+        p = Path(spec)
+        try:
+            raw = p.read_bytes()
+        except OSError as e:
+            raise SpecError(f"cannot read spec file: {e.strerror or e}", path=str(p)) from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise SpecError(f"not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})",
+                            path=str(p)) from None
+        return spec_from_toml(text, source=str(p))
+    for k in ("variables", "horizon", "formula"):
+        if not hasattr(spec, k):
+            raise TypeError(f"spec must be a Spec or a path to a spec file; {type(spec).__name__} "
+                            f"has no {k!r}")
+    return spec
