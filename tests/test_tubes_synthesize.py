@@ -94,7 +94,6 @@ def test_infeasible_reach_too_far():
 @pytest.mark.parametrize("formula,regions,initial,kw,match", [
     ("G[0,20] in(A)", {"A": W}, INIT, {}, "horizon"),
     ("G[0,5] in(A)", {"A": {"x": [0, 10], "y": [3, 3]}}, INIT, {}, "empty"),
-    ("G[0,5] in(A)", {"A": W}, {"x": [0, 12], "y": [1, 2]}, {}, "initial set"),
     ("G[0,5] (x >= 0)", {}, INIT, {"variables": ["y"]}, "does not constrain"),
     ("G[0,5] (x >= 0)", {}, INIT, {"shape": "cube"}, "shape"),
     ("G[0,5] (x >= 0)", {}, INIT, {"variables": ["q"]}, "not spec variables"),
@@ -104,26 +103,31 @@ def test_bad_input_is_a_clear_value_error(formula, regions, initial, kw, match):
         synthesize(_spec(formula, regions, initial), **kw)
 
 
+def test_initial_set_outside_a_region_required_at_0_is_infeasible():
+    spec = _spec("G[0,5] in(A)", {"A": W}, {"x": [0, 12], "y": [1, 2]})
+    with pytest.raises(TubeInfeasibleError, match=r"initial set.*G\[0,5\] in\(A\)") as e:
+        synthesize(spec)
+    assert e.value.culprits == [("G[0,5] in(A)", (0.0, 0.0))]
+
+
 def test_horizon_shorter_than_formula_checked_by_synthesize_too():
-    from stt_rl.stl import G, InRegion, box
-    from stt_rl.tubes.synthesize import _SpecView
-    spec = _SpecView(("x", "y"), 5.0, G(0, 8, InRegion("A", box(x=(0, 1)))), {}, {}, "")
+    from stt_rl.stl import G, InRegion, Spec, box
+    spec = Spec(("x", "y"), 5.0, G(0, 8, InRegion("A", box(x=(0, 1)))))
     with pytest.raises(ValueError, match="horizon"):
         synthesize(spec)
 
 
 def test_region_over_unknown_variable():
-    from stt_rl.stl import Box, G, InRegion
-    from stt_rl.tubes.synthesize import _SpecView
+    from stt_rl.stl import Box, G, InRegion, Spec
     reg = Box((("x", 0.0, 1.0), ("z", 0.0, 1.0)))
-    spec = _SpecView(("x", "y"), 5.0, G(0, 5, InRegion("A", reg)), {"A": reg}, {}, "")
+    spec = Spec(("x", "y"), 5.0, G(0, 5, InRegion("A", reg)), {"A": reg})
     with pytest.raises(ValueError, match="unknown variables"):
         synthesize(spec)
 
 
 def test_timeout_error(monkeypatch):
     import sys
-    S = sys.modules["stt_rl.tubes.synthesize"]
+    S = sys.modules["stt_rl.tubes.milp"]
     from scipy.optimize import OptimizeResult
 
     def fake(*a, **k):

@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 
 from stt_rl.stl import formula as fm
+from stt_rl.stl.spec import as_spec
 
 from .tube import Tube
 
@@ -71,8 +72,6 @@ def plot_tube(tube: Tube, spec=None, path=None, *, n: int = 400, title: str | No
     from matplotlib.patches import Circle, Rectangle
 
     if spec is not None:
-        from .synthesize import as_spec
-
         spec = as_spec(spec)
     T = tube.horizon
     t = np.linspace(0.0, T, n)

@@ -8,32 +8,21 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .basis import Basis
+from .errors import TubeFileError, TubeInfeasibleError, TubeTimeoutError
 
-__all__ = ["Tube", "load", "SCHEMA", "SCHEMA_VERSION", "TubeInfeasibleError", "TubeTimeoutError"]
+__all__ = ["Tube", "SCHEMA", "SCHEMA_VERSION", "SHAPES", "COEF_NAMES", "TubeInfeasibleError",
+           "TubeTimeoutError", "TubeFileError"]
 
 SCHEMA = "stt-rl/tube"
 SCHEMA_VERSION = 1
 SHAPES = ("rect", "ball")
-
-
-class TubeInfeasibleError(RuntimeError):
-    """No tube of the requested form satisfies the spec. ``.culprits`` lists
-    (sub-formula, time window) pairs the solver could not meet together."""
-
-    def __init__(self, message: str, culprits=()):
-        super().__init__(message)
-        self.culprits = list(culprits)
-
-
-class TubeTimeoutError(TimeoutError):
-    """The MILP solver hit its time limit before finding any valid tube."""
+COEF_NAMES = {"rect": ("lower", "upper"), "ball": ("center", "radius")}
 
 
 def _bern_jnp(s, p: int):
@@ -51,13 +40,21 @@ def _eval_jit(b: Basis, coefs, t, deriv: bool):
     t = jnp.clip(jnp.asarray(t, dtype=jnp.float32), 0.0, b.horizon)
     k = jnp.clip(jnp.floor(t / h).astype(jnp.int32), 0, K - 1)
     s = jnp.clip(t / h - k.astype(t.dtype), 0.0, 1.0)
-    S = jnp.asarray(b.span_matrices(), dtype=jnp.float32)  # (K, p+1, n)
+    if b.dense:
+        S = jnp.asarray(b.span_matrices(), dtype=jnp.float32)  # (K, p+1, n)
+    else:  # the band of each span: (K, p+1, p+1), acting on coefficients first[k]..first[k]+p
+        blocks, first = b.span_bands()
+        S = jnp.asarray(blocks, dtype=jnp.float32)
     if deriv:
         S = p * (S[:, 1:] - S[:, :-1]) / h
         B = _bern_jnp(s, p - 1)
     else:
         B = _bern_jnp(s, p)
     W = jnp.einsum("...q,...qn->...n", B, S[k])  # basis weights at t
+    if not b.dense:
+        idx = jnp.asarray(first)[k][..., None] + jnp.arange(p + 1)
+        return tuple(jnp.einsum("...q,...q->...", W, c[idx]) if c.ndim == 1
+                     else jnp.einsum("...q,...qd->...d", W, c[idx]) for c in coefs)
 
     def ev(c):
         return jnp.einsum("...n,n...->...", W, c) if c.ndim == 1 else W @ c
@@ -136,17 +133,24 @@ class Tube:
 
     def at_np(self, t):
         """float64 evaluation of the (float32) coefficients: the function verify certifies."""
-        W = self.basis.design(np.asarray(t, dtype=np.float64))
-        return tuple(W @ c for c in self.coefs_np())
+        t = np.asarray(t, dtype=np.float64)
+        if self.basis.dense:  # one design matrix for all the functions
+            W = self.basis.design(t)
+            return tuple(W @ c for c in self.coefs_np())
+        return tuple(self.basis.values(t, c) for c in self.coefs_np())
 
     def derivative_np(self, t):
-        W = self.basis.design_derivative(np.asarray(t, dtype=np.float64))
-        return tuple(W @ c for c in self.coefs_np())
+        """float64 d/dt of ``at_np``."""
+        t = np.asarray(t, dtype=np.float64)
+        if self.basis.dense:
+            W = self.basis.design_derivative(t)
+            return tuple(W @ c for c in self.coefs_np())
+        return tuple(self.basis.values(t, c, derivative=True) for c in self.coefs_np())
 
     # ------------------------------------------------------------------ io
     def to_dict(self) -> dict:
         c = self.coefs_np()
-        names = ("lower", "upper") if self.shape == "rect" else ("center", "radius")
+        names = COEF_NAMES[self.shape]
         return {
             "schema": SCHEMA,
             "schema_version": SCHEMA_VERSION,
@@ -159,6 +163,7 @@ class Tube:
         }
 
     def save(self, path) -> None:
+        """Write the tube as JSON (read it back with ``stt_rl.tubes.load``)."""
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
@@ -166,27 +171,3 @@ class Tube:
         b = self.basis
         return (f"Tube({self.shape} over {self.variables}, {b.kind} degree {b.degree} x {b.segments} "
                 f"on [0, {b.horizon:g}] s, margin {self.margin:.4g})")
-
-
-def from_dict(d: dict[str, Any]) -> Tube:
-    if d.get("schema") != SCHEMA:
-        raise ValueError(f"not a tube file: schema is {d.get('schema')!r}, expected {SCHEMA!r}")
-    v = d.get("schema_version")
-    if v != SCHEMA_VERSION:
-        raise ValueError(f"tube file has schema_version {v}; this version reads {SCHEMA_VERSION}")
-    shape = d["shape"]
-    names = ("lower", "upper") if shape == "rect" else ("center", "radius")
-    coefs = tuple(np.asarray(d["coefficients"][k], dtype=np.float64) for k in names)
-    basis = Basis.from_dict(d["basis"])
-    for k, c in zip(names, coefs):
-        if c.shape[0] != basis.n_coef:
-            raise ValueError(f"tube file: {k} has {c.shape[0]} coefficients, basis needs {basis.n_coef}")
-    meta = {k: val for k, val in d.items() if k not in
-            ("schema", "schema_version", "shape", "variables", "basis", "coefficients", "margin")}
-    m = d.get("margin")
-    return Tube.from_numpy(shape, d["variables"], basis, coefs, float("nan") if m is None else m, meta)
-
-
-def load(path) -> Tube:
-    """Read a tube written by ``Tube.save``."""
-    return from_dict(json.loads(Path(path).read_text()))

@@ -9,7 +9,8 @@ atom ``z_k >= 0`` and its signal by the worst-case values; robustness is monoton
 so for every trajectory x with x(t) in Gamma(t) at the samples, rho(x) >= rho(worst case).
 
 The monitor runs twice: at the tube's sampling period dt, and on a grid n >= 10 times finer
-(and at least 10 samples per synthesis cell). The returned margin is the smaller of the two, so it
+(and at least 10 samples per synthesis cell), refused before any array is built when that grid
+is over ``settings.MAX_SAMPLES``. The returned margin is the smaller of the two, so it
 is a lower bound for both samplings. Values are rounded *down* to float32 before the monitor
 (which only takes min, max and negations), so the float32 result is a sound bound.
 """
@@ -19,8 +20,12 @@ import math
 
 import numpy as np
 
+from stt_rl.stl import UNTIL_CONVENTIONS, robustness
 from stt_rl.stl import formula as fm
+from stt_rl.stl.spec import as_spec
 
+from .errors import TubeSettingsError
+from .settings import check_samples, grid_samples, verification_grid
 from .tube import Tube
 
 __all__ = ["verify", "literal_worst_cases", "substitute_literals"]
@@ -154,17 +159,24 @@ def _round_down_f32(z: np.ndarray) -> np.ndarray:
 
 def verify(tube: Tube, spec, *, dt: float | None = None, until: str | None = None,
            oversample: int | None = None) -> float:
-    """Certified margin of ``tube`` for ``spec`` (> 0 means valid): a lower bound on the
-    robustness of every trajectory inside the tube, for the monitor sampled at k*dt and at
-    k*dt/oversample. dt and until default to the ones the tube was synthesized for."""
-    from stt_rl.stl import robustness
-
-    from .synthesize import as_spec
-
+    """Certified margin of ``tube`` for ``spec`` (a Spec or a spec file; > 0 means valid): a lower
+    bound on the robustness of every trajectory inside the tube, for the monitor sampled at k*dt
+    and at k*dt/oversample. dt and until default to the ones the tube was synthesized for;
+    oversample to max(10, 10 samples per hull cell). Raises ValueError (TubeSizeError over the
+    sample bound) for a tube that does not fit the spec."""
     spec = as_spec(spec)
     meta = tube.meta
-    dt = float(dt if dt is not None else meta.get("dt", 0.1))
+    dt = dt if dt is not None else meta.get("dt", 0.1)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+        raise TubeSettingsError("dt", f"expected a positive number of seconds, got {dt!r}")
+    dt = float(dt)
     until = until or meta.get("until", "paper")
+    if until not in UNTIL_CONVENTIONS:
+        raise TubeSettingsError("until", f"expected one of {list(UNTIL_CONVENTIONS)}, got {until!r}")
+    extra = [v for v in tube.variables if v not in spec.variables]
+    if extra:
+        raise ValueError(f"the tube constrains {extra}, which are not spec variables "
+                         f"{list(spec.variables)}: it was made for another spec")
     f = fm.nnf(spec.formula)
     T = float(spec.horizon)
     if f.horizon > tube.horizon + 1e-9 * max(1.0, T):
@@ -174,13 +186,25 @@ def verify(tube: Tube, spec, *, dt: float | None = None, until: str | None = Non
     names = tuple(f"z{k}" for k in range(len(lits))) or ("z0",)
     if oversample is None:
         cell = (meta.get("synthesis", {}).get("settings", {}) or {}).get("cell") or tube.basis.span / 2
-        oversample = max(10, int(math.ceil(10 * dt / cell - 1e-9)))
+        oversample, _ = verification_grid(f.horizon, dt, float(cell))
+    check_samples(f.horizon, dt, int(oversample))
     margins = []
     for h in (dt, dt / int(oversample)):
-        n = int(math.floor(f.horizon / h + 1e-9)) + 1
+        n = grid_samples(f.horizon, h)
         t = np.arange(n) * h
+        _check_not_empty(tube, t)
         z = literal_worst_cases(tube, lits, t) if lits else np.zeros((n, 1))
         z = _round_down_f32(z)
         r = robustness(fz, z, h, variables=names, until=until)
         margins.append(float(r))
     return min(margins)
+
+
+def _check_not_empty(tube: Tube, t) -> None:
+    """Gamma(t) must not be empty at the samples: an empty tube holds no trajectory, and its
+    "margin" would certify nothing."""
+    a, b = tube.at_np(t)
+    bad = np.nonzero(np.any(b < a, axis=-1))[0] if tube.shape == "rect" else np.nonzero(b < 0)[0]
+    if len(bad):
+        what = "lower > upper" if tube.shape == "rect" else "radius < 0"
+        raise ValueError(f"the tube is empty at t = {t[bad[0]]:g} s ({what}): not a valid tube")
