@@ -23,7 +23,7 @@ MALFORMED = [
     ("G[-1,2] x > 0", "the start must be >= 0", 1, 2),
     ("G x > 1", "expected an interval '[a,b]' after 'G'", 1, 3),
     ("x >= 1 U y > 2", "expected an interval '[a,b]' after 'U'", 1, 10),
-    ("G[0 1] x > 0", "expected ',' between the two ends", 1, 5),
+    ("G[0 1] x > 0", "expected ',' or ':' between the two ends", 1, 5),
     ("G[0,y] x > 0", "expected a number for the end of the interval", 1, 5),
     ("x >", "expected a number or a variable, found end of input", 1, 4),
     ("(x > 1", "expected ')' to close the '(' at column 1", 1, 7),

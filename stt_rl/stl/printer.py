@@ -1,74 +1,80 @@
 """Formula -> text that ``parse`` reads back to an equal formula (given the same regions).
 
 Parentheses are added exactly where the parser's precedence needs them (see parser.py); atoms
-under ``!``, ``G`` and ``F`` are parenthesised too, for the reader.
+under ``!``, ``G`` and ``F`` are parenthesised too, for the reader. The printer dispatches on
+each node's ``kind``, so it needs none of the node classes (they print themselves through it).
+At most one pair of parentheses is added per level of the tree, so the text of a formula within
+the depth limit parses back within the parser's nesting limit.
 """
 from __future__ import annotations
 
-from .formula import (
-    Abs, Always, And, Eventually, FalseF, Formula, Implies, InRegion, Linear, Not, Or, Release,
-    TrueF, Until, _num, _terms_str,
-)
+from .numeric import fmt_num
 
-__all__ = ["to_text"]
+__all__ = ["to_text", "terms_text"]
 
 # Binding strength, loosest first; a child is parenthesised when weaker than its slot needs.
 _IMPLIES, _OR, _AND, _UNTIL, _UNARY, _ATOM = range(6)
+_LEVEL = {"implies": _IMPLIES, "or": _OR, "and": _AND, "until": _UNTIL, "release": _UNTIL,
+          "not": _UNARY, "always": _UNARY, "eventually": _UNARY}
 
 
-def _level(f: Formula) -> int:
-    if isinstance(f, Implies):
-        return _IMPLIES
-    if isinstance(f, Or):
-        return _OR
-    if isinstance(f, And):
-        return _AND
-    if isinstance(f, (Until, Release)):
-        return _UNTIL
-    if isinstance(f, (Not, Always, Eventually)):
-        return _UNARY
-    return _ATOM
+def terms_text(terms, offset: float = 0.0) -> str:
+    """``sum c*var + offset`` as text: ``terms`` is ``((name, c), ...)``."""
+    parts: list[str] = []
+    for i, (name, c) in enumerate(terms):
+        neg = c < 0
+        mag = abs(c)
+        body = name if mag == 1.0 else f"{fmt_num(mag)}*{name}"
+        if i == 0:
+            parts.append(("-" if neg else "") + body)
+        else:
+            parts.append((" - " if neg else " + ") + body)
+    if offset != 0.0 or not parts:
+        if not parts:
+            parts.append(fmt_num(offset))
+        else:
+            parts.append((" - " if offset < 0 else " + ") + fmt_num(abs(offset)))
+    return "".join(parts)
 
 
-def _wrap(f: Formula, need: int, comparisons_too: bool = False) -> str:
+def _wrap(f, need: int, comparisons_too: bool = False) -> str:
     s = to_text(f)
-    if _level(f) < need or (comparisons_too and isinstance(f, (Linear, Abs))):
+    if _LEVEL.get(f.kind, _ATOM) < need or (comparisons_too and f.kind in ("linear", "abs")):
         return f"({s})"
     return s
 
 
 def _interval(a: float, b: float) -> str:
-    return f"[{_num(a)},{_num(b)}]"
+    return f"[{fmt_num(a)},{fmt_num(b)}]"
 
 
-def to_text(f: Formula) -> str:
-    """The formula in the spec language."""
-    if isinstance(f, TrueF):
+def to_text(f) -> str:
+    """The formula ``f`` in the spec language."""
+    k = getattr(f, "kind", None)
+    if k == "true":
         return "true"
-    if isinstance(f, FalseF):
+    if k == "false":
         return "false"
-    if isinstance(f, Linear):
-        return f"{_terms_str(f.terms)} {f.op} {_num(f.bound)}"
-    if isinstance(f, Abs):
-        return f"abs({_terms_str(f.terms, f.offset)}) {f.op} {_num(f.bound)}"
-    if isinstance(f, InRegion):
+    if k == "linear":
+        return f"{terms_text(f.terms)} {f.op} {fmt_num(f.bound)}"
+    if k == "abs":
+        return f"abs({terms_text(f.terms, f.offset)}) {f.op} {fmt_num(f.bound)}"
+    if k == "in":
         return f"in({f.name})"
-    if isinstance(f, Not):
+    if k == "not":
         return "!" + _wrap(f.arg, _UNARY, True)
-    if isinstance(f, Always):
-        return f"G{_interval(f.a, f.b)} " + _wrap(f.arg, _UNARY, True)
-    if isinstance(f, Eventually):
-        return f"F{_interval(f.a, f.b)} " + _wrap(f.arg, _UNARY, True)
-    if isinstance(f, (Until, Release)):
-        op = "U" if isinstance(f, Until) else "R"
+    if k in ("always", "eventually"):
+        return f"{'G' if k == 'always' else 'F'}{_interval(f.a, f.b)} " + _wrap(f.arg, _UNARY, True)
+    if k in ("until", "release"):
+        op = "U" if k == "until" else "R"
         # Left-associative: the left operand may itself be an until, the right one may not.
         return (f"{_wrap(f.lhs, _UNTIL, True)} {op}{_interval(f.a, f.b)} "
                 f"{_wrap(f.rhs, _UNARY, True)}")
-    if isinstance(f, And):
+    if k == "and":
         return " & ".join(_wrap(a, _AND + 1) for a in f.args)
-    if isinstance(f, Or):
+    if k == "or":
         return " | ".join(_wrap(a, _OR + 1) for a in f.args)
-    if isinstance(f, Implies):
+    if k == "implies":
         # Right-associative: a -> (b -> c) prints bare, (a -> b) -> c keeps its parentheses.
         return f"{_wrap(f.lhs, _IMPLIES + 1)} -> {_wrap(f.rhs, _IMPLIES)}"
     raise TypeError(f"not a formula: {f!r}")

@@ -19,7 +19,9 @@ Robustness (classic max/min semantics):
   ``max_{t1 in [t+a,t+b]} min(rho2(t1), min_{t2 in [t, t1)} rho1(t2))``.
 - ``phi1 R[a,b] phi2`` is the dual: ``-rho(!phi1 U[a,b] !phi2)``, in either convention.
 
-``robustness`` needs the whole horizon: a signal shorter than the formula needs is an error.
+``robustness`` needs the whole horizon: a signal shorter than the formula needs is an error, and
+so is a formula that needs more than ``MAX_SAMPLES`` (1e7) samples at the given dt (checked
+before anything that size is made: a horizon of 1e6 s at dt = 1 ms is a slip, not a task).
 ``robustness_trace`` gives the robustness at every sample; near the end its windows are
 clipped to the signal (min/max over the samples that exist), so only the values whose windows
 fit inside the signal are the true robustness.
@@ -27,27 +29,29 @@ fit inside the signal are the true robustness.
 from __future__ import annotations
 
 import math
-from functools import partial
 from typing import Sequence, Union
 
 import jax
 import jax.numpy as jnp
 
-from .formula import (
-    Abs, Always, And, Ball, Box, Eventually, FalseF, Formula, Implies, InRegion, Linear, Not, Or,
-    Release, TrueF, Until,
+from .nodes import (
+    Abs, Always, And, Eventually, FalseF, Formula, Implies, InRegion, Linear, Not, Or, Release,
+    TrueF, Until,
 )
+from .regions import Ball, Box
 from .windows import window_max, window_min, window_until
 
 __all__ = ["robustness", "robustness_trace", "satisfied", "samples_needed", "interval_samples",
-           "UNTIL_CONVENTIONS"]
+           "UNTIL_CONVENTIONS", "MAX_SAMPLES"]
 
 UNTIL_CONVENTIONS = ("paper", "standard")
+MAX_SAMPLES = 10_000_000  # 40 MB a float32 component; past it, a finer dt is almost surely a slip
 _TOL = 1e-9
 
 
 def interval_samples(a: float, b: float, dt: float) -> tuple[int, int]:
-    """Sample offsets ``(ka, kb)`` that ``[a, b]`` covers at step ``dt`` (empty if ka > kb)."""
+    """Sample offsets ``(ka, kb)`` that the interval ``[a, b]`` (seconds) covers at step ``dt``
+    (empty if ka > kb)."""
     return math.ceil(a / dt - _TOL), math.floor(b / dt + _TOL)
 
 
@@ -57,18 +61,40 @@ def _last_index(f: Formula, dt: float) -> int:
     return max((_last_index(c, dt) for c in f.children), default=0)
 
 
+def _too_many(n: float, formula: Formula, dt: float) -> ValueError:
+    return ValueError(
+        f"the formula (horizon {formula.horizon:g} s) needs {n:.4g} samples at dt = {dt:g} s, "
+        f"more than the limit of {MAX_SAMPLES:,}: use a larger dt or a shorter horizon")
+
+
 def samples_needed(formula: Formula, dt: float) -> int:
-    """Samples the robustness at t = 0 reads: ``floor(horizon/dt + 1e-9) + 1``, interval by
-    interval."""
-    return _last_index(formula, float(dt)) + 1
+    """Samples of a signal at step ``dt`` (seconds) that the robustness of ``formula`` at t = 0
+    reads: ``floor(horizon/dt + 1e-9) + 1``, interval by interval. A count over
+    ``MAX_SAMPLES`` is a ValueError, raised before anything that size is allocated."""
+    dt = float(dt)
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    # horizon/dt bounds the exact count (plus the tolerance per level), and stays a float
+    # where the count would not fit an integer.
+    rough = formula.horizon / dt
+    if not rough <= MAX_SAMPLES:
+        raise _too_many(rough, formula, dt)
+    n = _last_index(formula, dt) + 1
+    if n > MAX_SAMPLES:
+        raise _too_many(n, formula, dt)
+    return n
 
 
 def _names(formula, variables) -> tuple[str, ...]:
-    if variables is None and hasattr(formula, "formula") and hasattr(formula, "variables"):
-        variables = formula.variables
+    if variables is None:
+        if isinstance(formula, Formula):
+            variables = formula.signal_variables
+        elif hasattr(formula, "formula") and hasattr(formula, "variables"):
+            variables = formula.variables
     if variables is None:
         raise TypeError("robustness needs variables=: the names of the signal's components, "
-                        "in order (a sequence of str or a Spec)")
+                        "in order (a sequence of str or a Spec). A formula from "
+                        "parse(text, variables=...) or f.with_variables(...) records them")
     spec_vars = getattr(variables, "variables", None)
     if spec_vars is not None and not isinstance(variables, (str, Formula)):
         variables = spec_vars
@@ -240,9 +266,13 @@ def robustness(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F
                jit: bool = True) -> jax.Array:
     """Robustness at t = 0 of ``formula`` on ``signal [..., T, n]`` sampled every ``dt`` s.
 
-    ``variables`` names the last axis of the signal (a sequence of names or a Spec; with a Spec
-    as ``formula`` it may be left out). Returns ``[...]``. Jit-compiled once per (formula, dt,
-    variables, until, shape); also works inside ``jax.jit`` and ``jax.vmap``.
+    ``formula``: a Formula or a Spec. ``variables`` names the last axis of the signal (a
+    sequence of names or a Spec); it may be left out for a Spec, and for a formula that records
+    its variables (``parse(text, variables=...)``, ``f.with_variables(...)``). ``until``:
+    "paper" or "standard" (module docstring). Returns ``[...]``. Jit-compiled once per
+    (formula, dt, variables, until, shape) unless ``jit=False``; also works inside ``jax.jit``
+    and ``jax.vmap``. A formula that needs more than ``MAX_SAMPLES`` samples at ``dt`` is a
+    ValueError, as is a signal shorter than it needs.
     """
     return _run(formula, signal, dt, variables, until, False, jit)
 
@@ -250,12 +280,13 @@ def robustness(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F
 def robustness_trace(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
                      variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
                      jit: bool = True) -> jax.Array:
-    """Robustness at every sample, ``[..., T]``; windows past the end are clipped to the signal."""
+    """Robustness of ``formula`` at every sample of ``signal [..., T, n]``, ``[..., T]``; windows
+    past the end are clipped to the signal. The arguments are those of ``robustness``."""
     return _run(formula, signal, dt, variables, until, True, jit)
 
 
 def satisfied(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
               variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
               jit: bool = True) -> jax.Array:
-    """``robustness(...) > 0``."""
+    """``robustness(formula, signal, dt, ...) > 0``: whether each signal satisfies the formula."""
     return robustness(formula, signal, dt, variables=variables, until=until, jit=jit) > 0

@@ -1,4 +1,4 @@
-"""Spec files: the TOML format of shared/DESIGN.md -> ``Spec``.
+"""Spec files: TOML -> ``Spec`` (the format is in docs/spec_language.md).
 
 ```toml
 [spec]
@@ -28,13 +28,15 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import SpecError
-from .formula import Ball, Box, Formula, Region, _num
-from .parser import RESERVED, parse
+from .names import read_variables
+from .nodes import Formula
+from .numeric import MAX_SECONDS, fmt_num, read_interval, read_number
+from .parser import parse
+from .regions import Box, Region, regions_from
 
 __all__ = ["Spec", "load_spec", "spec_from_dict", "spec_from_toml"]
 
 _SPEC_KEYS = ("variables", "horizon", "formula", "regions", "initial")
-_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _TOL = 1e-9
 
 
@@ -61,60 +63,6 @@ class Spec:
 
 def _err(msg: str, key: str, path) -> SpecError:
     return SpecError(msg, key=key, path=None if path is None else str(path))
-
-
-def _number(v: Any, key: str, path) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise _err(f"expected a number, got {type(v).__name__} {v!r}", key, path)
-    v = float(v)
-    if math.isnan(v):
-        raise _err("expected a number, got nan", key, path)
-    return v
-
-
-def _interval(v: Any, key: str, path, *, what: str) -> tuple[float, float]:
-    if not isinstance(v, (list, tuple)) or len(v) != 2:
-        raise _err(f"expected [lo, hi] for {what}, got {v!r}", key, path)
-    lo, hi = _number(v[0], key, path), _number(v[1], key, path)
-    if lo > hi:
-        raise _err(f"empty interval [{_num(lo)}, {_num(hi)}] for {what}: lo > hi", key, path)
-    return lo, hi
-
-
-def _region(name: str, v: Any, variables: tuple[str, ...], path) -> Region:
-    key = f"spec.regions.{name}"
-    if not _IDENT.match(name):
-        raise _err(f"region name {name!r} is not an identifier", key, path)
-    if not isinstance(v, Mapping) or not v:
-        raise _err("a region is a table: { x = [lo, hi], ... } for a box or "
-                   "{ center = { x = .., ... }, radius = r } for a ball", key, path)
-    if "center" in v or "radius" in v:
-        extra = sorted(set(v) - {"center", "radius"})
-        if extra:
-            raise _err(f"a ball has only 'center' and 'radius', found {extra}", key, path)
-        if "center" not in v or "radius" not in v:
-            raise _err("a ball needs both 'center' and 'radius'", key, path)
-        c = v["center"]
-        if not isinstance(c, Mapping) or not c:
-            raise _err("ball center must be a table { x = .., y = .. }", key + ".center", path)
-        for n in c:
-            if n not in variables:
-                raise _err(f"unknown variable '{n}' (variables: {', '.join(variables)})",
-                           f"{key}.center.{n}", path)
-        r = _number(v["radius"], key + ".radius", path)
-        if not (r > 0 and math.isfinite(r)):
-            raise _err(f"ball radius must be > 0 and finite, got {_num(r)} (the ball is empty)",
-                       key + ".radius", path)
-        center = tuple((n, _number(c[n], f"{key}.center.{n}", path))
-                       for n in variables if n in c)
-        return Ball(center, r)
-    for n in v:
-        if n not in variables:
-            raise _err(f"unknown variable '{n}' (variables: {', '.join(variables)})",
-                       f"{key}.{n}", path)
-    bounds = tuple((n,) + _interval(v[n], f"{key}.{n}", path, what=f"{n} in region {name}")
-                   for n in variables if n in v)
-    return Box(bounds)
 
 
 def _formula_location(toml_text: str) -> tuple[int, int, str, dict[int, int]] | None:
@@ -151,11 +99,17 @@ def _formula_location(toml_text: str) -> tuple[int, int, str, dict[int, int]] | 
 
 def spec_from_dict(data: Mapping[str, Any], *, text: str = "", source: str | None = None,
                    toml_text: str | None = None) -> Spec:
-    """Build a ``Spec`` from the ``[spec]`` table (already parsed from TOML)."""
-    path = source
+    """Build a ``Spec`` from the ``[spec]`` table ``data`` (already parsed from TOML).
+
+    ``source``: the file the table came from (a spec file, or a training config with an inline
+    ``[spec]``), which every SpecError names. ``toml_text``: that file's text, so that a formula
+    error points at its line and column there. ``text`` is accepted for older callers and
+    unused: ``Spec.text`` is the formula's text. Regions may be TOML tables or Box/Ball objects.
+    """
+    path = None if source is None else str(source)
     if not isinstance(data, Mapping):
-        raise _err("expected a table", "spec", path)
-    unknown = sorted(set(data) - set(_SPEC_KEYS))
+        raise _err(f"expected a table, got {type(data).__name__}", "spec", path)
+    unknown = sorted(map(str, set(data) - set(_SPEC_KEYS)))
     if unknown:
         raise _err(f"unknown key(s) {unknown}; valid keys are {list(_SPEC_KEYS)}",
                    f"spec.{unknown[0]}", path)
@@ -163,47 +117,34 @@ def spec_from_dict(data: Mapping[str, Any], *, text: str = "", source: str | Non
         if k not in data:
             raise _err(f"missing key '{k}'", f"spec.{k}", path)
 
-    vs = data["variables"]
-    if not isinstance(vs, list) or not vs or not all(isinstance(v, str) for v in vs):
-        raise _err("expected a non-empty list of variable names", "spec.variables", path)
-    for v in vs:
-        if not _IDENT.match(v):
-            raise _err(f"variable name {v!r} is not an identifier", "spec.variables", path)
-        if v in RESERVED:
-            raise _err(f"variable name {v!r} is a reserved word of the spec language",
-                       "spec.variables", path)
-    if len(set(vs)) != len(vs):
-        dup = sorted({v for v in vs if vs.count(v) > 1})
-        raise _err(f"variable(s) listed twice: {dup}", "spec.variables", path)
-    variables = tuple(vs)
+    variables = read_variables(data["variables"], "spec.variables", path)
 
-    horizon = _number(data["horizon"], "spec.horizon", path)
-    if not (horizon > 0 and math.isfinite(horizon)):
-        raise _err(f"horizon must be > 0 seconds, got {_num(horizon)}", "spec.horizon", path)
+    horizon = read_number(data["horizon"], "spec.horizon", path)
+    if not 0 < horizon <= MAX_SECONDS:
+        raise _err(f"horizon must be > 0 and at most 1e6 seconds, got "
+                   f"{fmt_num(horizon)}", "spec.horizon", path)
 
-    raw_regions = data.get("regions", {})
-    if not isinstance(raw_regions, Mapping):
-        raise _err("expected a table of regions", "spec.regions", path)
-    regions = {name: _region(name, v, variables, path) for name, v in raw_regions.items()}
+    regions = regions_from(data.get("regions", {}), variables, key="spec.regions", path=path)
 
     raw_init = data.get("initial", {})
     initial: dict[str, tuple[float, float]] = {}
     if isinstance(raw_init, str):
         r = regions.get(raw_init)
         if not isinstance(r, Box):
-            raise _err(f"initial = {raw_init!r} must name a box region "
-                       f"(regions: {', '.join(regions) or 'none'})", "spec.initial", path)
+            boxes = ", ".join(n for n, v in regions.items() if isinstance(v, Box)) or "none"
+            raise _err(f"initial = {raw_init!r} must name a box region (box regions: {boxes})",
+                       "spec.initial", path)
         initial = {n: (lo, hi) for n, lo, hi in r.bounds}
     elif isinstance(raw_init, Mapping):
         for n, v in raw_init.items():
             if n not in variables:
                 raise _err(f"unknown variable '{n}' in the initial set (variables: "
                            f"{', '.join(variables)})", f"spec.initial.{n}", path)
-            initial[n] = _interval(v, f"spec.initial.{n}", path, what=f"initial {n}")
+            initial[n] = read_interval(v, f"spec.initial.{n}", path, what=f"initial {n}")
         initial = {n: initial[n] for n in variables if n in initial}
     else:
-        raise _err("expected a table { x = [lo, hi], ... } or the name of a box region",
-                   "spec.initial", path)
+        raise _err("expected a table { x = [lo, hi], ... } or the name of a box region, got "
+                   f"{type(raw_init).__name__}", "spec.initial", path)
 
     ftext = data["formula"]
     if not isinstance(ftext, str):
@@ -221,13 +162,15 @@ def spec_from_dict(data: Mapping[str, Any], *, text: str = "", source: str | Non
                           snippet=e.snippet) from None
 
     if formula.horizon > horizon * (1 + _TOL) + _TOL:
-        raise _err(f"horizon {_num(horizon)} s is shorter than the formula's horizon "
-                   f"{_num(formula.horizon)} s", "spec.horizon", path)
+        raise _err(f"horizon {fmt_num(horizon)} s is shorter than the formula's horizon "
+                   f"{fmt_num(formula.horizon)} s", "spec.horizon", path)
     return Spec(variables, horizon, formula, regions, initial, text=ftext, source=source)
 
 
 def spec_from_toml(toml_text: str, source: str | None = None) -> Spec:
-    """Parse the text of a spec file."""
+    """Parse ``toml_text``, the text of a spec file; ``source`` names it in errors."""
+    if not toml_text.strip():
+        raise SpecError("the spec file is empty: expected a [spec] table", key="spec", path=source)
     try:
         doc = tomllib.loads(toml_text)
     except tomllib.TOMLDecodeError as e:
@@ -235,19 +178,27 @@ def spec_from_toml(toml_text: str, source: str | None = None) -> Spec:
         msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
         raise SpecError(f"invalid TOML: {msg}", line=int(m.group(1)) if m else None,
                         col=int(m.group(2)) if m else None, path=source) from None
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise SpecError("invalid TOML: arrays or tables nested too deeply", path=source) from None
     if "spec" not in doc:
         raise _err(f"missing table [spec] (found: {', '.join(doc) or 'nothing'})", "spec", source)
     return spec_from_dict(doc["spec"], text=toml_text, source=source, toml_text=toml_text)
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read a spec file (TOML, see the module docstring)."""
+    """Read the spec file at ``path`` (TOML, see the module docstring). Every error, a file that
+    cannot be read or is not UTF-8 text included, is a SpecError naming the file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as e:
-        raise SpecError(f"cannot read spec file: {e.strerror}", path=str(p)) from None
-    return spec_from_toml(text, source=str(p))
+        raise SpecError(f"cannot read spec file: {e.strerror or e}", path=str(p)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SpecError(f"not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}): a spec "
+                        "file is TOML, which is UTF-8", path=str(p)) from None
+    return spec_from_toml(text.removeprefix("\ufeff"), source=str(p))
 
 
 def as_spec(spec: "Spec | str | Path") -> Spec:
