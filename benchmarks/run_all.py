@@ -45,14 +45,20 @@ if str(ROOT) not in sys.path:  # python benchmarks/run_all.py
 
 # The suite, in order (issue 7): cheap and independent first, training last.
 BENCHMARKS = ("stl_robustness", "tube_synthesis", "env_throughput", "sac_throughput", "cost_model",
-              "time_to_satisfaction")
+              "time_to_satisfaction", "spec_suite")
 # Run only when named in --only: it needs the [h2h] extra (torch, stable-baselines3, gymnasium).
 OPTIONAL = ("sb3_head_to_head",)
 QUICK_EXTRA = {"sac_throughput": ["--skip-brax"]}
 
 
+def _source(name: str) -> Path:
+    """benchmarks/<name>.py, or a package's benchmarks/<name>/__init__.py."""
+    pkg = HERE / name / "__init__.py"
+    return pkg if pkg.is_file() else HERE / f"{name}.py"
+
+
 def available() -> dict[str, bool]:
-    return {name: (HERE / f"{name}.py").is_file() for name in BENCHMARKS + OPTIONAL}
+    return {name: _source(name).is_file() for name in BENCHMARKS + OPTIONAL}
 
 
 def machine_info() -> dict:
@@ -95,7 +101,7 @@ def machine_info() -> dict:
 
 def _takes(name: str, flag: str) -> bool:
     try:
-        return flag in (HERE / f"{name}.py").read_text()
+        return flag in _source(name).read_text()
     except OSError:
         return False
 
@@ -139,7 +145,7 @@ def run_one(name: str, *, quick: bool, results_dir: Path, extra: Sequence[str] =
             timeout: float | None = None) -> dict:
     """Run benchmark `name`; returns a record {name, status, wall_s, argv, out, result | error}."""
     rec: dict[str, Any] = {"name": name}
-    if not (HERE / f"{name}.py").is_file():
+    if not _source(name).is_file():
         rec.update(status="missing", reason=f"benchmarks/{name}.py does not exist yet")
         return rec
     argv, out = _argv(name, quick, results_dir, extra)
@@ -148,7 +154,8 @@ def run_one(name: str, *, quick: bool, results_dir: Path, extra: Sequence[str] =
     result, log = None, ""
     try:
         if subprocess_:
-            r = subprocess.run([sys.executable, str(HERE / f"{name}.py"), *argv], capture_output=True, text=True,
+            script = ["-m", f"benchmarks.{name}"] if _source(name).name == "__init__.py" else [str(_source(name))]
+            r = subprocess.run([sys.executable, *script, *argv], capture_output=True, text=True,
                                cwd=str(ROOT), timeout=timeout)
             log = (r.stdout + r.stderr)
             if r.returncode != 0:
