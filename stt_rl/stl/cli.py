@@ -92,15 +92,17 @@ def _names(raw, n: int, path: str) -> list[str]:
 
 def _read_npz(p: Path):
     """(states, names or None, dt or None, times or None) from an .npz (or .npy) file."""
-    try:
-        obj = np.load(p, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
-        raise TrajectoryError(f"{p}: not a readable .npz file ({e})") from None
-    if isinstance(obj, np.ndarray):
-        return obj, None, None, None
-    try:
-        with obj as d:
-            files = list(d.files)
+    with open(p, "rb") as fh:  # our handle: numpy leaks its own when a corrupt archive fails
+        magic = fh.read(6)
+        fh.seek(0)
+        if not (magic.startswith(b"PK") or magic == b"\x93NUMPY"):
+            raise TrajectoryError(f"{p}: not a .npz file (neither a zip archive of arrays nor a "
+                                  ".npy array)")
+        try:
+            obj = np.load(fh, allow_pickle=False)
+            if isinstance(obj, np.ndarray):
+                return obj, None, None, None
+            files = list(obj.files)
             key = "states" if "states" in files else None
             if key is None:
                 rest = [f for f in files if f not in _META]
@@ -109,14 +111,16 @@ def _read_npz(p: Path):
                     raise TrajectoryError(f"{p}: no 'states' array (arrays: {found}); expected "
                                           "states [N, T, n] or [T, n]")
                 key = rest[0]
-            states = np.asarray(d[key])
-            names = d["names"] if "names" in files else None
-            dt = d["dt"] if "dt" in files else None
-            times = d["times"] if "times" in files else None
-    except TrajectoryError:
-        raise
-    except Exception as e:  # a corrupt or hostile archive: zip, zlib, pickle and format errors
-        raise TrajectoryError(f"{p}: not a readable .npz file ({type(e).__name__}: {e})") from None
+            with obj:
+                states = np.asarray(obj[key])
+                names = obj["names"] if "names" in files else None
+                dt = obj["dt"] if "dt" in files else None
+                times = obj["times"] if "times" in files else None
+        except TrajectoryError:
+            raise
+        except Exception as e:  # a corrupt or hostile archive: zip, zlib, pickle, format errors
+            raise TrajectoryError(f"{p}: not a readable .npz file ({type(e).__name__}: "
+                                  f"{e})") from None
     if dt is not None:
         if np.size(dt) != 1:
             raise TrajectoryError(f"{p}: dt must be one number, got shape {np.shape(dt)}")
@@ -134,7 +138,7 @@ def _read_csv(p: Path):
                               f"{e.start}); expected CSV") from None
     if "\x00" in text:
         raise TrajectoryError(f"{p}: a binary file, not CSV text")
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text), strict=True)
     rows = []
     try:
         for row in reader:
@@ -270,7 +274,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         spec = load_spec(args.spec)
         states, dt = load_trajectories(args.traj, spec, args.dt)
-        need = samples_needed(spec.formula, dt)
+        try:
+            need = samples_needed(spec.formula, dt)
+        except ValueError as e:
+            raise TrajectoryError(f"{args.traj}: {e}") from None
         if states.shape[1] < need:
             raise TrajectoryError(
                 f"{args.traj}: the trajectories have {states.shape[1]} samples, but the spec "

@@ -32,6 +32,7 @@ class Tok:
     raw: str = ""  # the source spelling (word operators become their symbol in .text)
 
     def describe(self) -> str:
+        """The token as an error message shows it."""
         if self.kind == "eof":
             return "end of input"
         return f"'{self.text}'"

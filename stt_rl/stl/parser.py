@@ -53,13 +53,14 @@ from .nodes import (
     FALSE, MAX_DEPTH, TRUE, Abs, Always, And, Eventually, Formula, Implies, InRegion, Linear,
     Not, Or, Release, Until, _FLIP,
 )
-from .numeric import MAX_SECONDS, TIME_RANGE, fmt_num, range_problem
+from .numeric import MAX_SECONDS, TIME_RANGE, VALUE_RANGE, fmt_num, range_problem
 from .regions import Region, regions_from
 
 __all__ = ["parse", "RESERVED", "TIME_UNITS"]
 
 _BINARY = {"|": 0, "&": 1, "U": 2, "R": 2}  # precedence: | loosest
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}  # rtamt's units of interval ends
+# rtamt's units of interval ends, as counts a second: 10us is 10 / 1e6 s, the float nearest 1e-5
+TIME_UNITS = {"s": 1.0, "ms": 1e3, "us": 1e6, "ns": 1e9}
 
 
 class _Lin:
@@ -431,9 +432,9 @@ class _Parser:
         if tok.kind == "num":
             self.i += 1
             v = float(tok.text)
-            problem = range_problem(v)
-            if problem:
-                raise error_at(self.text, tok.pos, f"number {problem}")
+            if range_problem(v):
+                raise error_at(self.text, tok.pos, f"number {tok.text} is out of range: "
+                                                   f"{VALUE_RANGE}")
             nxt = self.tok
             if nxt.kind == "id" and nxt.text == "deg":
                 if self.in_interval:
@@ -443,7 +444,7 @@ class _Parser:
                 v = math.radians(v)
             elif nxt.kind == "id" and self.in_interval and nxt.text in TIME_UNITS:
                 self.i += 1
-                v *= TIME_UNITS[nxt.text]
+                v /= TIME_UNITS[nxt.text]
             return _Lin({}, v)
         if tok.kind == "id":
             return self.name(tok)

@@ -42,6 +42,7 @@ class Box:
 
     @property
     def variables(self) -> frozenset[str]:
+        """The names of the variables the box bounds."""
         return frozenset(n for n, _, _ in self.bounds)
 
     def __str__(self) -> str:
@@ -74,6 +75,7 @@ class Ball:
 
     @property
     def variables(self) -> frozenset[str]:
+        """The names of the variables of the ball's centre."""
         return frozenset(n for n, _ in self.center)
 
     def __str__(self) -> str:
@@ -108,16 +110,14 @@ def region_from_value(name: str, value: Any, variables: tuple[str, ...] | None, 
                       path: str | None = None) -> Region:
     """The region ``name`` from its TOML form (or a Box/Ball, checked the same way).
 
-    ``variables``: the signal's names, which every variable of the region must be among (None:
-    any name). ``key`` names the value in errors (``spec.regions.S``), ``path`` the file.
-    Raises SpecError.
+    ``variables``: the signal's names, which every variable of a region in TOML form must be
+    among (None: any name); a Box or Ball is taken as it is, and the parser checks its
+    variables where the formula uses it. ``key`` names the value in errors
+    (``spec.regions.S``), ``path`` the file. Raises SpecError.
     """
     if not is_identifier(name):
         raise SpecError(f"region name {name!r} is not an identifier", key=key, path=path)
     if isinstance(value, (Box, Ball)):
-        for n in sorted(value.variables):
-            if variables is not None and n not in variables:
-                raise _unknown(n, variables, key, path)
         return value
     if not isinstance(value, Mapping) or not value:
         raise SpecError("a region is a table: { x = [lo, hi], ... } for a box or "
