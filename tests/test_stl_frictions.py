@@ -3,7 +3,6 @@ formulas that remember their variables, rtamt's interval syntax; and the depth l
 Python's stack room for a deep caller."""
 import inspect
 
-import jax
 import numpy as np
 import pytest
 
@@ -108,7 +107,6 @@ def test_limits_leave_stack_room():
         f = parse(text, variables=VARS)
         assert parse(str(f), variables=VARS) == f and nnf(f).depth <= f.depth
         sig = np.full((1, int(round(f.horizon / 0.1)) + 1, 2), 2.0, np.float32)
-        jax.clear_caches()
         return float(robustness(f, sig, 0.1)[0])
 
     for text in texts:
