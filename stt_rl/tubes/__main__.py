@@ -195,6 +195,9 @@ def _synth(a) -> int:
     print(f"solve {m['time_solve_s']:.3f} s (build {m['time_build_s']:.3f} s, verify "
           f"{m['time_verify_s']:.3f} s, total {dt_total:.3f} s); {m['binaries']} binaries, "
           f"{m['constraints']} constraints; certified margin {tube.margin:.4g}")
+    if not m["optimal"]:
+        print(f"note: the solver stopped at its time limit ({tube.meta['synthesis']['settings']['time_limit']:g} s) "
+              "with this tube; a longer --time-limit may find a larger margin")
     if a.plot:
         _figure(tube, src.spec, a.plot, "--plot")
         print(f"figure: {a.plot}")

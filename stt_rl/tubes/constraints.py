@@ -196,14 +196,18 @@ class Compiler:
         self.false_groups: list[int] = []
         self._lits: dict = {}
 
-    def bins(self, k: int, act: int | None, g: int) -> list[int]:
-        z = list(range(self.nbin, self.nbin + k))
-        self.nbin += k
-        if self.nbin > MAX_BINARIES:
+    def reserve(self, k: int, g: int) -> None:
+        """Refuse k more binaries over ``MAX_BINARIES`` before compiling what needs them."""
+        if self.nbin + k > MAX_BINARIES:
             raise TubeSizeError(
                 f"the formula needs more than {MAX_BINARIES} binaries (witness windows and "
                 f"disjunct choices; conjunct {g + 1} is where it went over); use a larger dt, "
                 f"or_cell or a smaller max_witnesses, or a simpler formula")
+
+    def bins(self, k: int, act: int | None, g: int) -> list[int]:
+        self.reserve(k, g)
+        z = list(range(self.nbin, self.nbin + k))
+        self.nbin += k
         self.sums.append((z, act))
         self.sum_groups.append(g)
         return z
@@ -258,18 +262,18 @@ class Compiler:
         elif isinstance(f, fm.Always):
             self.node(f.arg, s + f.a, e + f.b, act, g)
         elif isinstance(f, fm.Eventually):
-            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f):
+            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f, g):
                 for z, (w0, w1) in zip(self.bins(len(wins), act, g), wins):
                     self.node(f.arg, w0, w1, z, g)
         elif isinstance(f, fm.Until):
-            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f):
+            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f, g):
                 lo = cs + f.a if self.until == "paper" else cs
                 for z, (w0, w1) in zip(self.bins(len(wins), act, g), wins):
                     self.node(f.rhs, w0, w1, z, g)
                     self.node(f.lhs, lo, w1, z, g)
         elif isinstance(f, fm.Release):
             # for all t1: rhs(t1) or lhs at some t2 <= t1 (sound for both until conventions)
-            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f):
+            for cs, ce, wins in self._witness_plan(s, e, f.a, f.b, f, g):
                 zs = self.bins(len(wins) + 1, act, g)
                 self.node(f.rhs, cs + f.a, ce + f.b, zs[0], g)
                 for z, (w0, w1) in zip(zs[1:], wins):
@@ -283,6 +287,7 @@ class Compiler:
     def _or(self, children, s, e, act, g):
         # on an interval, each cell picks its own disjunct (sound: one holds on the whole cell)
         edges = [s, e] if e - s <= 1e-12 else _cell_edges(self.basis, s, e, self.or_cell)
+        self.reserve((len(edges) - 1) * len(children), g)
         for a, c in zip(edges[:-1], edges[1:]):
             for z, ch in zip(self.bins(len(children), act, g), children):
                 self.node(ch, a, c, z, g)
@@ -292,7 +297,7 @@ class Compiler:
         k0, k1 = math.ceil(lo / dt - _TOL), math.floor(hi / dt + _TOL)
         return [k * dt for k in range(k0, k1 + 1)]
 
-    def _witness_plan(self, s, e, a, b, f):
+    def _witness_plan(self, s, e, a, b, f, g):
         """Chunks [cs, ce] of [s, e] with candidate witness windows inside every [t+a, t+b]."""
         w = self.dt
         if (b - a) - (e - s) >= w - 1e-12:
@@ -305,6 +310,7 @@ class Compiler:
         else:  # window shorter than dt: sample-time witnesses from sample-time chunks
             pts = [s] if e - s <= 1e-12 else self._samples_in(s, e)
             chunks = [(p, p) for p in pts]
+        self.reserve(len(chunks), g)
         plan = []
         for cs, ce in chunks:
             r0, r1 = ce + a, cs + b

@@ -441,8 +441,9 @@ def infeasible_error(model: Model, groups, st: SynthesisSettings, init, time_lim
             why = "the diagnosis could not find which sub-formulas conflict"
         return TubeInfeasibleError(f"no tube satisfies the spec with these settings ({ctx}): {why}", [])
     # the other side of the conflict: forbid slack on the culprits, see who gives way instead
-    other = diagnose(model, time_limit, forbid=[g[0] for g in diag.groups]).groups
     known = {g[0] for g in diag.groups}
+    ng = max([c.group for c in model.comp.cons], default=-1) + 1
+    other = [] if len(known) == ng else diagnose(model, time_limit, forbid=sorted(known)).groups
     found = diag.groups + [g for g in other if g[0] not in known]
     parts, culprits = [], []
     for gi, slack, s0, e0, labs in found:

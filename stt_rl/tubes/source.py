@@ -3,9 +3,11 @@
 [tube] table: the SynthesisSettings fields, plus ``path`` (the tube JSON a training run loads
 instead of synthesizing; synth itself ignores it).
 
-A training config also implies settings the [tube] table need not repeat: ``dt`` is the
-environment's step (env.dt, env.overrides.dt or the named environment's default), and
-``until`` is the monitor's (spec.until), so the tube is certified for what training evaluates.
+For a training config the settings are layered as the training run layers them, so that
+``synth CONFIG`` makes the tube the run would: the [tube] table of the spec file that spec.path
+names (without its dt), then the config's own [tube] table; ``dt`` left out is the environment's
+step (env.dt, env.overrides.dt or the named environment's default: the guarantee is for the
+sampling period the monitor judges), and ``until`` left out is spec.until.
 Every problem is a ``SourceError`` naming the file and the key.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from stt_rl.stl.spec import Spec, as_spec, spec_from_dict, spec_from_toml
+from stt_rl.stl.spec import Spec, spec_from_dict, spec_from_toml
 
 from .errors import TubeSettingsError
 from .settings import SETTING_KEYS, SynthesisSettings
@@ -44,7 +46,7 @@ class TubeSource:
     path: str
     kind: str                      # "spec" or "config"
     spec: Spec
-    settings: SynthesisSettings    # implied settings, then the file's [tube] table
+    settings: SynthesisSettings    # as layered for the file (see the module doc)
     table: dict = field(default_factory=dict)
     implied: dict = field(default_factory=dict)
     tube_path: str | None = None
@@ -105,7 +107,8 @@ def _is_config(doc: Mapping) -> bool:
     return any(k in doc for k in _CONFIG_TABLES) or (isinstance(spec, Mapping) and "path" in spec)
 
 
-def _config_spec(doc: Mapping, text: str, path: Path) -> Spec:
+def _config_spec(doc: Mapping, text: str, path: Path) -> tuple[Spec, dict]:
+    """The config's spec, and the [tube] table of the spec file it names ({} for an inline spec)."""
     spec = doc.get("spec")
     if not isinstance(spec, Mapping):
         raise SourceError(f"{_where(path, 'spec')}: a training config needs a [spec] table: "
@@ -121,9 +124,11 @@ def _config_spec(doc: Mapping, text: str, path: Path) -> Spec:
         target = Path(sp) if Path(sp).is_absolute() else path.parent / sp
         if not target.exists():
             raise SourceError(f"{_where(path, 'spec.path')}: no such file: {target}")
-        return as_spec(target)
+        spec_text = read_text(target)
+        table, _ = _tube_table(_toml(spec_text, target), target)
+        return spec_from_toml(spec_text, source=str(target)), {k: v for k, v in table.items() if k != "dt"}
     inline = {k: v for k, v in spec.items() if k not in _CONFIG_SPEC_KEYS}
-    return spec_from_dict(inline, text=str(inline.get("formula", "")), source=str(path), toml_text=text)
+    return spec_from_dict(inline, text=str(inline.get("formula", "")), source=str(path), toml_text=text), {}
 
 
 def _env_dt(doc: Mapping, path) -> float | None:
@@ -161,11 +166,12 @@ def read_source(path) -> TubeSource:
     doc = _toml(text, p)
     table, tube_path = _tube_table(doc, p)
     implied: dict[str, Any] = {}
+    spec_table: dict[str, Any] = {}
     if _is_config(doc):
         kind = "config"
-        spec = _config_spec(doc, text, p)
-        until = doc["spec"].get("until") if isinstance(doc.get("spec"), Mapping) else None
-        if until is not None:
+        spec, spec_table = _config_spec(doc, text, p)
+        until = doc["spec"].get("until")
+        if until is not None and "until" not in spec_table:
             implied["until"] = until
         if "dt" not in table:
             dt = _env_dt(doc, p)
@@ -182,6 +188,11 @@ def read_source(path) -> TubeSource:
     except TubeSettingsError as e:
         key = "spec.until" if e.key == "until" else "env.dt"
         raise SourceError(f"{_where(p, key)}: {e.message}") from None
+    if spec_table:
+        try:
+            base = base.replace(**spec_table)
+        except TubeSettingsError as e:
+            raise SourceError(f"{_where(spec.source, 'tube.' + e.key)}: {e.message}") from None
     try:
         settings = base.replace(**table)
     except TubeSettingsError as e:
