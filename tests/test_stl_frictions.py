@@ -98,10 +98,11 @@ def test_limits_leave_stack_room():
     """Inputs at the limits parse, print, normalise and evaluate (jit included) from a caller
     already 250 frames deep: the walks use a fraction of Python's recursion limit."""
     base = len(inspect.stack(0))
+    # [0,0] windows keep the compiled functions small: the depth is the point, not the work
     texts = ["(" * MAX_DEPTH + "x >= 1" + ")" * MAX_DEPTH,
-             "G[0,0.1]" * (MAX_DEPTH - 1) + " x >= 1",
+             "G[0,0]" * (MAX_DEPTH - 1) + " x >= 1",
              " -> ".join(["x >= 1"] * MAX_DEPTH),
-             "G[0,0.1] (x >= 0 & " * 49 + "x >= 1" + ")" * 49]
+             "G[0,0] (x >= 0 & " * 49 + "F[0,0.1] x >= 1" + ")" * 49]
 
     def walk(text):
         f = parse(text, variables=VARS)

@@ -27,10 +27,10 @@ from .nnf import nnf
 from .nodes import (
     FALSE, MAX_DEPTH, OPS, TRUE, Abs, Always, And, Eventually, FalseF, Formula, Implies,
     InRegion, Linear, Not, Or, Release, TrueF, Until, _FLIP, conj, disj, is_atom, subformulas,
-)
+)  # _FLIP, _num and _terms_str: the names older importers of this module use
 from .numeric import FLOAT32_MAX, MAX_SECONDS
-from .numeric import fmt_num as _num
-from .printer import terms_text as _terms_str
+from .numeric import fmt_num as _num  # noqa: F401
+from .printer import terms_text as _terms_str  # noqa: F401
 from .regions import Ball, Box, Region, ball, box
 
 __all__ = [
