@@ -30,15 +30,11 @@ Precedence, tightest first:
     5. ``|`` / ``or``                         (n-ary)
     6. ``->`` / ``implies``                   (right-associative)
 
-Comparisons bind tighter than all of these, so ``!x >= 3`` is ``!(x >= 3)``. Reserved words
-cannot be variable names: G F U R always eventually until release not and or implies true false
-in abs pi, and inf, infinity, nan in any case.
-
-Limits: a formula nests at most ``MAX_DEPTH`` (100) levels deep, and at most as many
-parentheses. Prefix operators, unary signs and the binary operators are read by loops, so only
-parentheses recurse (five Python frames a level): no accepted or refused text can exhaust
-Python's stack. Numbers are finite float32 numbers, times at most 1e6 s. Every violation is a
-``SpecError`` with the line and column.
+Comparisons bind tighter than all of these, so ``!x >= 3`` is ``!(x >= 3)``. Reserved words:
+``names.RESERVED``, and inf, infinity, nan in any case. Limits (docs/spec_language.md): at most
+``MAX_DEPTH`` (100) levels of nesting and of parentheses; prefix operators, unary signs and the
+binary operators are read by loops, so only parentheses recurse (five Python frames a level) and
+no text can exhaust Python's stack. Numbers are finite float32 numbers, times at most 1e6 s.
 """
 from __future__ import annotations
 
