@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+import numpy as np
 
 from stt_rl.stl import formula as fm
 from stt_rl.stl.spec import as_spec
@@ -127,7 +130,7 @@ class SynthesisSettings:
             tw = tuple(_per_var(self.target_width, tvars, "target_width", [0.0] * len(tvars)))
         return dataclasses.replace(
             self, variables=tvars, degree=int(degree), segments=int(segments), cell=float(cell),
-            or_cell=float(or_cell), eta=eta, target_width=tw,
+            or_cell=float(or_cell), eta=eta, target_width=tw, max_witnesses=int(self.max_witnesses),
             **{k: float(getattr(self, k)) for k in _FLOATS},
             bounds={v: (float(lo), float(hi)) for v, (lo, hi) in ranges.items()})
 
@@ -154,11 +157,18 @@ def _kind(v) -> str:
     return f"{type(v).__name__} {v!r}"
 
 
+def _is_bool(v) -> bool:
+    return isinstance(v, (bool, np.bool_))
+
+
 def _number(key, v, *, lo=None, lo_open=False, hi=None, hi_open=False, what="a number") -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
+    # numbers.Real: also numpy scalars, which callers computing bounds or widths pass
+    if _is_bool(v) or not isinstance(v, numbers.Real):
         raise TubeSettingsError(key, f"expected {what}, got {_kind(v)}")
     if not math.isfinite(v):
         raise TubeSettingsError(key, f"expected a finite number, got {v!r}")
+    if abs(v) > fm.FLOAT32_MAX:  # tubes are float32: a larger number would become inf
+        raise TubeSettingsError(key, f"{v!r} is out of range: |v| <= {fm.FLOAT32_MAX:.3g} (the float32 range)")
     if lo is not None and (v <= lo if lo_open else v < lo):
         raise TubeSettingsError(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {v!r}")
     if hi is not None and (v >= hi if hi_open else v > hi):
@@ -167,7 +177,7 @@ def _number(key, v, *, lo=None, lo_open=False, hi=None, hi_open=False, what="a n
 
 
 def _integer(key, v, lo, hi):
-    if isinstance(v, bool) or not isinstance(v, int):
+    if _is_bool(v) or not isinstance(v, numbers.Integral):
         raise TubeSettingsError(key, f"expected an integer, got {_kind(v)}")
     if not lo <= v <= hi:
         raise TubeSettingsError(key, f"must be an integer in [{lo}, {hi}], got {v}")
@@ -200,7 +210,7 @@ def _check_degree(key, v, st):
 def _check_segments(key, v, st):
     if v is None:
         return
-    if isinstance(v, bool) or not isinstance(v, int):
+    if _is_bool(v) or not isinstance(v, numbers.Integral):
         raise TubeSettingsError(key, f"expected an integer, got {_kind(v)}")
     if v < 1:
         raise TubeSettingsError(key, f"must be >= 1 (leave it out for the automatic choice), got {v}")
@@ -387,7 +397,7 @@ def _per_var(x, tvars, name, default) -> list[float]:
     if x is None:
         return list(default)
     if isinstance(x, Mapping):
-        unknown = sorted(set(x) - set(tvars) - {"radius"})
+        unknown = sorted(set(x) - set(tvars))
         if unknown:
             raise TubeSettingsError(name, f"names variables the tube does not have: {unknown} "
                                           f"(tube variables: {list(tvars)})")
