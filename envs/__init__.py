@@ -10,54 +10,66 @@ action_size); actions live in [-1, 1]^m and are mapped onto the physical input s
 """
 from __future__ import annotations
 
+import importlib.resources
 import os
 import pathlib
 
+from envs import _quiet  # noqa: F401  (first: imports MJX without its warp probe's two lines)
 from envs import config as _config
 from envs import wrappers
 from envs.base import AnalyticEnv, DynamicsEnv, rk4
 from envs.config import CartpoleConfig, EnvConfig, SpacecraftConfig, TurtlebotConfig
 from envs.inputs import BallInput, BoxInput
 
-NAMES = ("turtlebot", "cartpole", "spacecraft")
-BACKENDS = ("analytic", "mjx")
-_CONFIGS = {"turtlebot": TurtlebotConfig, "cartpole": CartpoleConfig, "spacecraft": SpacecraftConfig}
+from envs import turtlebot, cartpole, spacecraft  # noqa: E402,F401  (each registers itself)
+from envs.registry import (BACKENDS, FactoryError, Registration, load_factory, register,  # noqa: E402
+                           registration)
+from envs.registry import names as _registry_names  # noqa: E402
+
+ASSETS_ENV = "STT_RL_ASSETS"
+
+
+def __getattr__(name: str):
+    if name == "NAMES":  # a read-only view of the registry, as it is now
+        return _registry_names()
+    raise AttributeError(f"module 'envs' has no attribute {name!r}")
 
 
 def assets_dir() -> pathlib.Path:
-    """The repository's assets/ folder (MJCF models), or $STT_RL_ASSETS if set."""
-    env = os.environ.get("STT_RL_ASSETS")
-    path = pathlib.Path(env) if env else pathlib.Path(__file__).resolve().parent.parent / "assets"
+    """The folder of the built-in MJCF models: $STT_RL_ASSETS if set, else the installed package
+    data `envs.assets` (the repository's top-level assets/ folder, mapped there by pyproject)."""
+    env = os.environ.get(ASSETS_ENV)
+    if env:
+        path = pathlib.Path(env)
+    else:
+        try:
+            path = pathlib.Path(str(importlib.resources.files("envs.assets").joinpath("cartpole.xml"))).parent
+        except ModuleNotFoundError:  # a source tree on sys.path, not installed
+            path = pathlib.Path(__file__).resolve().parent.parent / "assets"
     if not (path / "cartpole.xml").is_file():
-        raise FileNotFoundError(
-            f"MJCF assets not found in {path}: install the project editable from its repository "
-            "(pip install -e .) or point STT_RL_ASSETS at the assets/ folder")
+        where = f"${ASSETS_ENV}" if env else "the installed package"
+        raise FileNotFoundError(f"MJCF assets not found in {path} (from {where}): reinstall stt-rl, or "
+                                f"point {ASSETS_ENV} at a folder holding turtlebot.xml, cartpole.xml "
+                                "and spacecraft.xml")
     return path
 
 
-def _module(name: str):
-    if name not in NAMES:
-        raise ValueError(f"unknown environment {name!r}; choose one of {NAMES}")
-    import importlib
-    return importlib.import_module(f"envs.{name}")
-
-
 def config(name: str, **overrides) -> EnvConfig:
-    """The default config of `name` (CASES.md values) with `overrides` applied."""
-    _module(name)
-    return _config.apply_overrides(_CONFIGS[name](), overrides)
+    """The default config of the registered env `name` with `overrides` (its fields) applied."""
+    return _config.apply_overrides(registration(name).config(), overrides)
 
 
 def dynamics(name: str, backend: str = "analytic", **overrides) -> DynamicsEnv:
-    """The bare dynamics env (obs = x, reward 0, never done); wrap it with `wrap` or by hand."""
+    """The bare dynamics env `name` on `backend` (obs = x, reward 0, never done), from its
+    registered factory; `overrides` are fields of its config. Wrap it with `wrap` or by hand."""
+    reg = registration(name)
+    factory = reg.factory(backend)
     cfg = overrides.pop("_config", None) or config(name, **overrides)
-    mod = _module(name)
-    if backend == "analytic":
-        return mod.analytic(cfg)
-    if backend == "mjx":
-        from envs import mjx as _mjx
-        return _mjx.make_mjx(name, cfg)
-    raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
+    env = factory(cfg)
+    if not isinstance(env, DynamicsEnv):
+        raise TypeError(f"the {backend} factory of {name!r} returned a {type(env).__name__}, "
+                        "not an envs.DynamicsEnv")
+    return env
 
 
 def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
@@ -99,6 +111,7 @@ def make(name: str, backend: str = "analytic", *, num_envs: int | None = None, *
 
 __all__ = [
     "make", "dynamics", "wrap", "config", "assets_dir", "wrappers", "NAMES", "BACKENDS",
+    "register", "registration", "load_factory", "Registration", "FactoryError",
     "DynamicsEnv", "AnalyticEnv", "rk4", "BoxInput", "BallInput",
     "EnvConfig", "TurtlebotConfig", "CartpoleConfig", "SpacecraftConfig",
 ]

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from envs.base import AnalyticEnv, on_stacked, rk4_platform
 from envs.config import CartpoleConfig
 from envs.inputs import BoxInput
+from envs.registry import register
 
 STATE_NAMES = ("x", "x_dot", "theta", "theta_dot")
 # One RK4 step of 0.02 s is already within 1e-4 relative of the exact flow: measured against
@@ -45,3 +46,7 @@ def analytic(cfg: CartpoleConfig) -> AnalyticEnv:
 
     return AnalyticEnv(flow, name="cartpole", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)
+
+
+# The MJX factory is named by text, resolved when first used: envs.mjx builds on this module.
+register("cartpole", analytic=analytic, mjx="envs.mjx:cartpole", config=CartpoleConfig)

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from envs.base import AnalyticEnv, on_stacked, rk4_platform
 from envs.config import SpacecraftConfig
 from envs.inputs import BallInput
+from envs.registry import register
 
 STATE_NAMES = ("w1", "w2", "w3")
 # One RK4 step of 0.1 s is within 1e-4 relative of the exact flow: measured against solve_ivp
@@ -43,3 +44,7 @@ def analytic(cfg: SpacecraftConfig) -> AnalyticEnv:
 
     return AnalyticEnv(flow, name="spacecraft", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)
+
+
+# The MJX factory is named by text, resolved when first used: envs.mjx builds on this module.
+register("spacecraft", analytic=analytic, mjx="envs.mjx:spacecraft", config=SpacecraftConfig)

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from envs.base import AnalyticEnv
 from envs.config import TurtlebotConfig
 from envs.inputs import BoxInput
+from envs.registry import register
 
 STATE_NAMES = ("x", "y", "theta")
 DEFAULT_SUBSTEPS = {"analytic": 1, "mjx": 20}
@@ -48,3 +49,7 @@ def analytic(cfg: TurtlebotConfig) -> AnalyticEnv:
 
     return AnalyticEnv(flow, name="turtlebot", state_names=STATE_NAMES, input_set=input_set(cfg),
                        dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial)
+
+
+# The MJX factory is named by text, resolved when first used: envs.mjx builds on this module.
+register("turtlebot", analytic=analytic, mjx="envs.mjx:turtlebot", config=TurtlebotConfig)

@@ -94,3 +94,117 @@ def test_mjx_turtlebot_stays_planar_and_finite_at_the_input_limits():
     speed = np.linalg.norm(x[19, :2] - x[18, :2]) / env.dt  # after 2 s of full speed ahead
     assert abs(speed - 15.0) < 0.5, speed
     assert abs(x[19, 2]) < 0.05  # straight: no yaw
+
+
+# -- any MJCF model through envs.mjx.from_mjcf ---------------------------------------------------
+
+ARM = """
+<mujoco model="arm">
+  <option timestep="0.005" gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="upper" pos="0 0 1">
+      <joint name="shoulder" type="hinge" axis="0 1 0" damping="0.1"/>
+      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.04" mass="1"/>
+      <body name="lower" pos="0.5 0 0">
+        <joint name="elbow" type="hinge" axis="0 1 0" damping="0.1"/>
+        <geom type="capsule" fromto="0 0 0 0.4 0 0" size="0.03" mass="0.5"/>
+      </body>
+    </body>
+    <body name="puck" pos="2 0 0.1">
+      <freejoint name="puck"/>
+      <geom type="sphere" size="0.1" mass="0.2"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="tau_elbow" joint="elbow" ctrlrange="-2 2"/>
+    <motor name="tau_shoulder" joint="shoulder" ctrlrange="-5 4"/>
+    <motor name="free_motor" joint="elbow"/>
+  </actuator>
+</mujoco>
+"""
+ARM_INITIAL = {"shoulder": (-0.1, 0.1), "elbow": (0.2, 0.2), "shoulder_dot": (0, 0), "elbow_dot": (0, 0)}
+
+
+@pytest.fixture(scope="module")
+def arm_xml(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mjcf") / "arm.xml"
+    path.write_text(ARM)
+    return path
+
+
+def test_from_mjcf_two_link_arm(arm_xml):
+    from envs.mjx import from_mjcf
+
+    env = from_mjcf(arm_xml, state=["shoulder", "elbow"], inputs=["tau_shoulder", "tau_elbow"],
+                    dt=0.02, substeps=4, horizon=1.0, initial=ARM_INITIAL)
+    assert env.state_names == ("shoulder", "elbow", "shoulder_dot", "elbow_dot")
+    assert env.name == "arm" and env.backend == "mjx" and env.num_steps == 50
+    assert env.input_set.low == (-5.0, -2.0) and env.input_set.high == (4.0, 2.0)  # ctrlrange, input order
+    assert env.mj_model.opt.timestep == pytest.approx(0.005)
+    s = env.reset(jax.random.PRNGKey(1))
+    x0 = np.asarray(s.obs)
+    assert -0.1 <= x0[0] <= 0.1 and x0[1] == pytest.approx(0.2) and np.all(x0[2:] == 0)
+    np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos[:2]), x0[:2], atol=1e-7)
+    step = jax.jit(env.step)
+    for _ in range(5):
+        s = step(s, jnp.array([1.0, -1.0]))  # full torque: u = (4, -2) N m
+    x = np.asarray(s.obs)
+    assert np.all(np.isfinite(x)) and not np.allclose(x, x0)
+    np.testing.assert_allclose(np.asarray(s.info["u"]), [4.0, -2.0])
+    ctrl = np.asarray(s.pipeline_state.ctrl)
+    np.testing.assert_allclose(ctrl, [-2.0, 4.0, 0.0])  # into the named actuators' slots, 0 elsewhere
+    np.testing.assert_allclose(x, np.concatenate([s.pipeline_state.qpos[:2], s.pipeline_state.qvel[:2]]))
+    # the state written back (a disturbance, a tube start) lands in qpos/qvel
+    s2 = env.replace_physical_state(s, jnp.array([0.3, -0.3, 1.0, 2.0]))
+    np.testing.assert_allclose(np.asarray(env.physical_state(s2.pipeline_state)), [0.3, -0.3, 1.0, 2.0], atol=1e-6)
+
+
+def test_from_mjcf_explicit_state_and_errors(arm_xml):
+    from envs.mjx import from_mjcf
+
+    kw = dict(dt=0.02, horizon=0.1)
+    env = from_mjcf(arm_xml, state={"q": "elbow", "w": "elbow.vel", "spin": "puck.vel[5]"},
+                    inputs=["tau_elbow"], initial={"q": (0, 0), "w": (1, 1), "spin": (3, 3)}, **kw)
+    assert env.state_names == ("q", "w", "spin") and env.input_set.high == (2.0,)
+    s = env.reset(jax.random.PRNGKey(0))
+    assert float(s.pipeline_state.qvel[-1]) == pytest.approx(3.0)  # the puck's free-joint wz
+    assert float(s.pipeline_state.qpos[5]) == pytest.approx(1.0)  # its quaternion: qpos0, not zeros
+    with pytest.raises(ValueError, match="no joint 'wrist'; its joints: shoulder, elbow, puck"):
+        from_mjcf(arm_xml, state=["wrist"], initial={}, **kw)
+    with pytest.raises(ValueError, match="'puck' is a free joint with 7 pos coordinates; name one"):
+        from_mjcf(arm_xml, state=["puck"], initial={}, **kw)
+    with pytest.raises(ValueError, match="has 6 vel coordinates"):
+        from_mjcf(arm_xml, state={"a": "puck.vel[6]"}, initial={}, **kw)
+    with pytest.raises(ValueError, match="actuators \\['free_motor'\\] have no ctrlrange"):
+        from_mjcf(arm_xml, state=["elbow"], initial={}, **kw)
+    with pytest.raises(ValueError, match="no actuator \\['nope'\\]"):
+        from_mjcf(arm_xml, state=["elbow"], inputs=["nope"], initial={}, **kw)
+    with pytest.raises(FileNotFoundError, match="MJCF file not found"):
+        from_mjcf(arm_xml.parent / "none.xml", state=["elbow"], initial={}, **kw)
+
+
+def test_an_mjcf_system_registers_for_the_mjx_backend(arm_xml):
+    import dataclasses
+
+    from envs import registry
+    from envs.config import EnvConfig
+    from envs.mjx import from_mjcf
+
+    @dataclasses.dataclass(frozen=True)
+    class ArmConfig(EnvConfig):
+        dt: float = 0.02
+        horizon: float = 0.2
+        initial: dict = dataclasses.field(default_factory=lambda: dict(ARM_INITIAL))
+
+    saved = dict(registry._REGISTRY)
+    try:
+        envs.register("arm", config=ArmConfig, mjx=lambda cfg: from_mjcf(
+            arm_xml, state=["shoulder", "elbow"], inputs=["tau_shoulder", "tau_elbow"], dt=cfg.dt,
+            horizon=cfg.horizon, initial=cfg.initial))
+        env = envs.make("arm", backend="mjx", num_envs=2)
+        s = env.reset(jax.random.PRNGKey(0))
+        s = jax.jit(env.step)(s, jnp.zeros((2, 2)))
+        assert s.obs.shape == (2, 5)  # 4 states and t / t_f
+    finally:
+        registry._REGISTRY.clear()
+        registry._REGISTRY.update(saved)
