@@ -26,7 +26,8 @@ and the load average kept beside it):
 The ceiling: bare updates with no env and no buffer, in one jitted ``lax.scan`` of many steps over
 a bank of 8 pre-drawn batches: (1) critic-shaped, MLP (obs+act) -> w -> w -> 1, MSE, fwd + bwd +
 optax.adam; (2) SAC-shaped, the trainer's own update (stt_rl.sac.losses: soft target, twin critic,
-actor, temperature, Polyak; Adam), minus the buffer gather and the pmean. Ratio = trainer
+actor, temperature, Polyak; Adam: ``stt_rl.sac.update.sac_update``, the function the trainer calls),
+minus the buffer gather and the pmean. Ratio = trainer
 updates/s over each ceiling (the target: within 2x of it).
 
 FLOPs of one SAC update: analytic (matmuls only, 2*in*out per layer per sample; see
@@ -107,7 +108,7 @@ def mlp_flops(sizes, batch: int = 1) -> int:
 
 
 def sac_update_flops(feat_size: int, action_size: int, hidden, batch: int, num_critics: int = 2) -> dict:
-    """Analytic matmul FLOPs of one SAC gradient update (stt_rl.sac.trainer's ``update``).
+    """Analytic matmul FLOPs of one SAC gradient update (``stt_rl.sac.update.sac_update``).
 
     With F_a = actor forward (feat -> hidden -> 2m) and F_c = one critic forward
     (feat + m -> hidden -> 1), both over the batch, a forward costs F, a backward that needs the
@@ -362,16 +363,16 @@ def make_critic_update(in_size: int, hidden, lr: float = 3e-4):
 
 def make_sac_update(feat_size: int, action_size: int, hidden, lr: float = 3e-4, gamma: float = 0.99,
                     tau: float = 0.005):
-    """The trainer's SAC update (stt_rl.sac.trainer ``update``) with no buffer and no pmean."""
+    """The trainer's SAC update (``stt_rl.sac.update.sac_update``, the same function) on
+    pre-drawn batches of network inputs: no buffer gather, no pmean."""
     import optax
 
-    from stt_rl.sac import losses
+    from stt_rl.sac import Batch, Learner, SACParams, sac_update
     from stt_rl.sac.networks import Actor, TwinCritic
 
     m = action_size
     actor, critic = Actor(m, tuple(hidden)), TwinCritic(tuple(hidden))
-    a_tx, c_tx, al_tx = optax.adam(lr), optax.adam(lr), optax.adam(lr)
-    target_entropy = float(-m)
+    learner = Learner(actor, critic, optax.adam(lr), optax.adam(lr), optax.adam(lr), gamma, tau, float(-m))
 
     def init(key):
         ka, kc = jax.random.split(key)
@@ -379,26 +380,13 @@ def make_sac_update(feat_size: int, action_size: int, hidden, lr: float = 3e-4, 
         ap, cp = actor.init(ka, f), critic.init(kc, f, a)
         la = jnp.zeros((), jnp.float32)
         tp = jax.tree.map(jnp.copy, cp)  # its own buffers: the loop donates the carry
-        return (ap, cp, tp, la, a_tx.init(ap), c_tx.init(cp), al_tx.init(la))
+        return SACParams(ap, cp, tp, la, learner.actor_tx.init(ap), learner.critic_tx.init(cp),
+                         learner.alpha_tx.init(la))
 
-    def step(carry, b):
-        ap, cp, tp, la, a_opt, c_opt, al_opt = carry
-        f, nf, act = b["f"], b["nf"], jnp.tanh(b["act"])
-        rew, disc = b["rew"][..., 0], jnp.ones_like(b["rew"][..., 0])
-        alpha = jnp.exp(la)
-        y = losses.soft_target(actor, critic, ap, tp, nf, rew, disc, b["eps_next"], alpha, gamma)
-        c_grad = jax.grad(lambda p: losses.critic_loss(critic, p, f, act, y)[0])(cp)
-        c_upd, c_opt = c_tx.update(c_grad, c_opt, cp)
-        cp = optax.apply_updates(cp, c_upd)
-        a_grad, logp = jax.grad(lambda p: losses.actor_loss(actor, critic, p, cp, f, b["eps_pi"], alpha),
-                                has_aux=True)(ap)
-        a_upd, a_opt = a_tx.update(a_grad, a_opt, ap)
-        ap = optax.apply_updates(ap, a_upd)
-        al_grad = jax.grad(losses.alpha_loss)(la, logp, target_entropy)
-        al_upd, al_opt = al_tx.update(al_grad, al_opt, la)
-        la = optax.apply_updates(la, al_upd)
-        tp = jax.tree.map(lambda t, c: t + tau * (c - t), tp, cp)
-        return (ap, cp, tp, la, a_opt, c_opt, al_opt)
+    def step(params, b):
+        rew = b["rew"][..., 0]
+        batch = Batch(b["f"], jnp.tanh(b["act"]), rew, jnp.ones_like(rew), b["nf"])
+        return sac_update(learner, params, batch, b["eps_pi"], b["eps_next"])[0]
 
     shapes = {"f": (feat_size,), "nf": (feat_size,), "act": (m,), "rew": (1,), "eps_pi": (m,), "eps_next": (m,)}
     return init, step, shapes
@@ -661,7 +649,217 @@ def _ints(s):
     return [int(x) for x in s.split(",") if x.strip()]
 
 
-def main(argv=None) -> dict:
+class Sweep:
+    """The trainer points of one cost-model run: each configuration timed once (``trainer_point``
+    with collection), around the base point, and cached by its settings."""
+
+    def __init__(self, env, sz: dict, base: dict):
+        self.env, self.sz, self.base, self.cache = env, sz, base, {}
+
+    def point(self, env_obj=None, key_extra=(), **kw) -> dict:
+        """The row of the base point with the settings `kw` changed (on `env_obj`, default the
+        base env; `key_extra` tells cached points on other envs apart)."""
+        b = self.base
+        kw = {**dict(num_envs=b["num_envs"], batch_size=b["batch_size"], updates_per_step=b["updates_per_step"],
+                     width=b["width"], depth=b["depth"]), **kw}
+        key = (tuple(sorted(kw.items())), key_extra)
+        if key not in self.cache:
+            t0 = time.time()
+            self.cache[key] = r = trainer_point(env_obj if env_obj is not None else self.env, sz=self.sz,
+                                                collect=True, **kw)
+            print(f"  N={r['num_envs']:6d} G={r['updates_per_step']:3d} w={r['width']:5d}"
+                  f" {' '.join(map(str, key_extra))}: "
+                  f"{r['env_steps_per_s']:12,.0f} steps/s {r['updates_per_s']:10,.1f} updates/s "
+                  f"(collection alone {r['collect_env_steps_per_s']:12,.0f} steps/s) "
+                  f"{r['s_per_chunk']:.3f} s/chunk, first {r['first_chunk_s']:.1f} s ({time.time() - t0:.1f} s)",
+                  flush=True)
+        return dict(self.cache[key])
+
+
+def axis_num_envs(sweep: Sweep) -> tuple[list, dict]:
+    """The num_envs axis and its fits t_iter = c + d N, for training and for collection alone."""
+    print("num_envs axis", flush=True)
+    ns = sorted(set(sweep.sz["num_envs"]) | {sweep.base["num_envs"]})
+    rows = [sweep.point(num_envs=n) for n in ns]
+    c0, d0 = _fit(ns, [r["s_per_iteration"] for r in rows])
+    cc, dc = _fit(ns, [r["collect_s_per_iteration"] for r in rows])
+    return rows, {"model": "s_per_iteration = c + d * num_envs", "c_s": c0, "d_s_per_env": d0,
+                  "collect_c_s": cc, "collect_d_s_per_env": dc}
+
+
+def axis_updates(sweep: Sweep, base_row: dict) -> tuple[list, dict]:
+    """The updates-per-step axis and its fit t_iter = a + b G (b: seconds per update)."""
+    print("updates_per_step axis", flush=True)
+    gs = sorted(set(sweep.sz["updates"]) | {sweep.base["updates_per_step"]})
+    rows = [sweep.point(updates_per_step=g) for g in gs]
+    a0, b0 = _fit(gs, [r["s_per_iteration"] for r in rows])
+    return rows, {"model": "s_per_iteration = a + b * G", "a_s_per_iteration": a0, "b_s_per_update": b0,
+                  "collect_s_per_iteration_measured": base_row["collect_s_per_iteration"]}
+
+
+def crossover(fits: dict, G0: int) -> float | None:
+    """num_envs at which collection (c + d N) costs as much as the G0 updates (G0 b) of a step."""
+    b0 = fits["updates_per_step"]["b_s_per_update"]
+    cc, dc = fits["num_envs"]["collect_c_s"], fits["num_envs"]["collect_d_s_per_env"]
+    if b0 and dc and dc > 0 and G0 * b0 > cc:
+        return (G0 * b0 - cc) / dc
+    return None
+
+
+def axis_width(sweep: Sweep) -> list:
+    """The width axis: hidden sizes (w, w) at the base point."""
+    print("width axis", flush=True)
+    return [sweep.point(width=w) for w in sorted(set(sweep.sz["width"]) | {sweep.base["width"]})]
+
+
+def axis_horizon(sweep: Sweep, env_name: str) -> tuple[list, list, dict]:
+    """The horizon axis: training throughput at horizons of H steps, one evaluation (with the
+    STL monitor) against H, and the fit eval_s = a + b H."""
+    import envs
+
+    print("horizon axis (training)", flush=True)
+    sz, b = sweep.sz, sweep.base
+    dt = float(envs.config(env_name).dt)
+    default_steps = int(round(float(envs.config(env_name).horizon) / dt))
+    train_rows = []
+    for h in sorted(set(sz["horizon_train"])):
+        e = sweep.env if h == default_steps else _make_env(env_name, horizon=h * dt)
+        r = sweep.point(e, key_extra=() if h == default_steps else ("H", h))
+        r["horizon_steps"] = h
+        train_rows.append(r)
+    print(f"horizon axis (evaluation, {sz['eval_episodes']} rollouts)", flush=True)
+    eval_rows = []
+    for h in sorted(set(sz["horizon_eval"])):
+        r = eval_point(env_name, h, width=b["width"], depth=b["depth"], episodes=sz["eval_episodes"], sz=sz)
+        eval_rows.append(r)
+        print(f"  H={h:5d}: eval {r['eval_s']:.3f} s ({r['rollout_steps_per_s']:,.0f} rollout steps/s), "
+              f"monitor {r['monitor_s'] * 1e3:.2f} ms, first {r['first_eval_s']:.1f} s", flush=True)
+    a_h, b_h = _fit([r["horizon_steps"] for r in eval_rows], [r["eval_s"] for r in eval_rows])
+    return train_rows, eval_rows, {"model": "eval_s = a + b * H", "a_s": a_h, "b_s_per_step": b_h}
+
+
+def ceilings(sz: dict, base: dict, feat: int, m: int, widths) -> dict:
+    """Bare critic- and SAC-shaped updates per second (``ceiling_point``) at the ceiling batch
+    sizes, and the SAC one at every width of `widths` (the base batch)."""
+    print("ceilings (bare updates, no env, no buffer)", flush=True)
+    B0, W0, D = base["batch_size"], base["width"], base["depth"]
+    out: dict = {"critic": [], "sac": [], "sac_by_width": []}
+    for bsz in sorted(set(sz["ceiling_batches"]) | {B0}):
+        for kind in ("critic", "sac"):
+            r = ceiling_point(kind, feat_size=feat, action_size=m, width=W0, depth=D, batch=bsz, sz=sz)
+            out[kind].append(r)
+            print(f"  {kind:6s} batch {bsz:5d} width {W0}: {r['updates_per_s']:10,.1f} updates/s, "
+                  f"XLA {r['flops_xla'] or float('nan'):.3g} FLOP vs analytic {r['flops_analytic']:.3g}", flush=True)
+    for w in sorted(set(widths) - {W0}) + [W0]:
+        if w == W0:
+            r = dict(next(c for c in out["sac"] if c["batch_size"] == B0))
+        else:
+            r = ceiling_point("sac", feat_size=feat, action_size=m, width=w, depth=D, batch=B0, sz=sz)
+            print(f"  sac    batch {B0:5d} width {w}: {r['updates_per_s']:10,.1f} updates/s", flush=True)
+        out["sac_by_width"].append(r)
+    out["sac_by_width"].sort(key=lambda r: r["width"])
+    return out
+
+
+def flops_by_width(ceiling: dict, base: dict, feat: int, m: int) -> dict:
+    """FLOPs of one update per width at the base batch: analytic (with its parts) and XLA's."""
+    out = {}
+    for c in ceiling["sac_by_width"]:
+        an = sac_update_flops(feat, m, (c["width"],) * base["depth"], base["batch_size"])
+        out[str(c["width"])] = {"analytic": an["total"], "analytic_parts": an, "xla": c["flops_xla"],
+                                "xla_bytes_accessed": c["bytes_accessed_xla"],
+                                "policy_step_flops_per_env": mlp_flops([feat, *(c["width"],) * base["depth"], 2 * m])}
+    return out
+
+
+def add_achieved(res_axes: dict, ceiling: dict, by_width: dict, pk) -> None:
+    """The achieved TFLOP/s and fraction of the peak `pk`, on the width rows and the ceilings."""
+    for r in res_axes.get("width", []):
+        f = by_width.get(str(r["width"]), {}).get("analytic")
+        r["flops_per_update"] = f
+        r["achieved_tflops"] = f * r["updates_per_s"] / 1e12 if f else None
+        r["fraction_of_peak"] = _frac(f, r["updates_per_s"], pk)
+    for r in ceiling["sac_by_width"] + ceiling["sac"] + ceiling["critic"]:
+        r["achieved_tflops"] = r["flops_analytic"] * r["updates_per_s"] / 1e12
+        r["fraction_of_peak"] = _frac(r["flops_analytic"], r["updates_per_s"], pk)
+
+
+def summarize(base_row: dict, ceiling: dict, by_width: dict, fits: dict, base: dict, peak: dict) -> dict:
+    """The headline numbers: the trainer against the ceilings and the device's peak."""
+    B0, W0 = base["batch_size"], base["width"]
+    fl0 = by_width[str(W0)]
+    pk = peak["tflops"]
+    sac0 = next(c for c in ceiling["sac"] if c["batch_size"] == B0)
+    crit0 = next(c for c in ceiling["critic"] if c["batch_size"] == B0)
+    ups = base_row["updates_per_s"]
+    summary = {
+        "trainer_updates_per_s": ups,
+        "sac_ceiling_updates_per_s": sac0["updates_per_s"],
+        "trainer_over_sac_ceiling": ups / sac0["updates_per_s"],
+        "trainer_over_critic_ceiling": ups / crit0["updates_per_s"],
+        "pct_of_peak": None if pk is None else 100 * _frac(fl0["analytic"], ups, pk),
+        "achieved_gflops": fl0["analytic"] * ups / 1e9,
+        "critic_ceiling_updates_per_s": crit0["updates_per_s"],
+        "trainer_env_steps_per_s": base_row["env_steps_per_s"],
+        "collect_share_at_base": base_row["collect_share"],
+        "flops_per_update_analytic": fl0["analytic"],
+        "flops_per_update_xla": fl0["xla"],
+        # Per update the trainer also runs 1/G of a policy forward over num_envs (the env step's action).
+        "policy_flops_per_update": fl0["policy_step_flops_per_env"] * base["num_envs"] / base["updates_per_step"],
+        "sac_ceiling_pct_of_peak": None if pk is None else 100 * _frac(fl0["analytic"], sac0["updates_per_s"], pk),
+        "peak_tflops": pk,
+        "peak_is_estimate": peak["estimate"],
+        "within_2x_of_sac_ceiling": bool(ups * 2 >= sac0["updates_per_s"]),
+        "min_s_per_update_at_peak": None if pk is None else fl0["analytic"] / (pk * 1e12),
+    }
+    if "updates_per_step" in fits:
+        summary["fit_s_per_update"] = fits["updates_per_step"]["b_s_per_update"]
+        summary["fit_s_per_iteration_overhead"] = fits["updates_per_step"]["a_s_per_iteration"]
+    if "crossover_num_envs_at_base_G" in fits.get("num_envs", {}):
+        summary["crossover_num_envs"] = fits["num_envs"]["crossover_num_envs_at_base_G"]
+    return summary
+
+
+NOTES = [
+    "every rate is from the fastest timed call (chunk, scan or evaluation; the machine may be "
+    "shared: medians are kept as *_median, and each point's 1-min load average as loadavg_1min); "
+    "updates/s are counted by the trainer's own update counter",
+    "first_chunk_s includes compilation; compile_s_est = first_chunk_s - a collection chunk",
+    "horizon_train uses the env without a tube; horizon_eval adds a random ball tube and "
+    "phi1 scaled to the horizon",
+    "fraction_of_peak counts matmul FLOPs only (analytic); XLA's count adds elementwise work",
+]
+
+
+def _write(res: dict, out: str, fig_path: str) -> None:
+    from benchmarks.run_all import _jsonable
+
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    with open(out, "w") as f:
+        json.dump(_jsonable(res), f, indent=1)
+    try:
+        plot(res, fig_path)
+        res["figure"] = fig_path
+    except Exception as e:  # the numbers must never be lost to the figure
+        print(f"figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+        res["figure"] = None
+    with open(out, "w") as f:
+        json.dump(_jsonable(res), f, indent=1)
+
+
+def _print_summary(s: dict, peak: dict, out: str, fig_path: str, wall_s: float) -> None:
+    print(f"trainer {s['trainer_updates_per_s']:,.1f} updates/s ({s['trainer_env_steps_per_s']:,.0f} env steps/s); "
+          f"bare SAC update {s['sac_ceiling_updates_per_s']:,.1f}/s -> ratio {s['trainer_over_sac_ceiling']:.2f}; "
+          f"bare critic {s['critic_ceiling_updates_per_s']:,.1f}/s -> ratio {s['trainer_over_critic_ceiling']:.3f}")
+    xf = s["flops_per_update_xla"]
+    print(f"FLOPs/update {s['flops_per_update_analytic']:.4g} analytic, {xf or float('nan'):.4g} XLA; "
+          f"achieved {s['achieved_gflops']:.3g} GFLOP/s = "
+          f"{(s['pct_of_peak'] if s['pct_of_peak'] is not None else float('nan')):.3g}% of "
+          f"{peak['tflops']} TFLOP/s{' (estimate)' if peak['estimate'] else ''}")
+    print(f"wrote {out} and {fig_path} in {wall_s:.1f} s")
+
+
+def _args(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="tiny sizes, 2 points per axis (smoke test)")
     p.add_argument("--gpu-sizes", action="store_true", help="the large sweeps (default when jax's backend is gpu)")
@@ -677,11 +875,16 @@ def main(argv=None) -> dict:
     p.add_argument("--out", default=None, help="results JSON (default benchmarks/results/cost_model[_quick].json)")
     p.add_argument("--plot", default=None, help="figure (default: the JSON's path with .png)")
     a = p.parse_args(argv)
-    axes = [s for s in a.axes.split(",") if s]
-    bad = sorted(set(axes) - set(AXES))
+    bad = sorted(set(s for s in a.axes.split(",") if s) - set(AXES))
     if bad:
         p.error(f"unknown axes {bad}; choose from {AXES}")
+    return a
 
+
+def main(argv=None) -> dict:
+    """Run the cost model (module doc) for the command line `argv`; writes the JSON and figure."""
+    a = _args(argv)
+    axes = [s for s in a.axes.split(",") if s]
     backend = jax.default_backend()
     profile = "quick" if a.quick else "gpu" if (a.gpu_sizes or (backend == "gpu" and not a.cpu_sizes)) else "cpu"
     sz = dict(SIZES[profile])
@@ -692,152 +895,37 @@ def main(argv=None) -> dict:
     if a.eval_episodes:
         sz["eval_episodes"] = a.eval_episodes
     base = dict(QUICK_BASE if a.quick else BASE)
-    N0, B0, G0, W0, D = (base[k] for k in ("num_envs", "batch_size", "updates_per_step", "width", "depth"))
     out = a.out or os.path.join(HERE, "results", "cost_model_quick.json" if a.quick else "cost_model.json")
     fig_path = a.plot or os.path.splitext(out)[0] + ".png"
 
     t_start = time.time()
     env = _make_env(a.env)
-    obs, m = int(env.observation_size), int(env.action_size)
-    feat = obs  # time-aware: the features are the whole observation [x, t/t_f]
+    feat, m = int(env.observation_size), int(env.action_size)  # time-aware: the features are [x, t/t_f]
     peak = device_peak(a.peak_tflops)
     print(f"cost model: {a.env}, {backend} ({peak['kind']}), {profile} sizes; base {base}", flush=True)
     print(f"peak {peak['tflops']} TFLOP/s ({peak['source']})", flush=True)
 
-    cache: dict = {}
-
-    def tp(env_obj, key_extra=(), **kw):
-        kw = {**dict(num_envs=N0, batch_size=B0, updates_per_step=G0, width=W0, depth=D), **kw}
-        key = (tuple(sorted(kw.items())), key_extra)
-        if key not in cache:
-            t0 = time.time()
-            cache[key] = trainer_point(env_obj, sz=sz, collect=True, **kw)
-            r = cache[key]
-            print(f"  N={r['num_envs']:6d} G={r['updates_per_step']:3d} w={r['width']:5d}"
-                  f" {' '.join(map(str, key_extra))}: "
-                  f"{r['env_steps_per_s']:12,.0f} steps/s {r['updates_per_s']:10,.1f} updates/s "
-                  f"(collection alone {r['collect_env_steps_per_s']:12,.0f} steps/s) "
-                  f"{r['s_per_chunk']:.3f} s/chunk, first {r['first_chunk_s']:.1f} s ({time.time() - t0:.1f} s)",
-                  flush=True)
-        return dict(cache[key])
-
+    sweep = Sweep(env, sz, base)
     res_axes: dict = {}
     fits: dict = {}
-    base_row = tp(env)
+    base_row = sweep.point()
     if "num_envs" in axes:
-        print("num_envs axis", flush=True)
-        ns = sorted(set(sz["num_envs"]) | {N0})
-        res_axes["num_envs"] = [tp(env, num_envs=n) for n in ns]
-        c0, d0 = _fit(ns, [r["s_per_iteration"] for r in res_axes["num_envs"]])
-        cc, dc = _fit(ns, [r["collect_s_per_iteration"] for r in res_axes["num_envs"]])
-        fits["num_envs"] = {"model": "s_per_iteration = c + d * num_envs", "c_s": c0, "d_s_per_env": d0,
-                            "collect_c_s": cc, "collect_d_s_per_env": dc}
+        res_axes["num_envs"], fits["num_envs"] = axis_num_envs(sweep)
     if "updates" in axes:
-        print("updates_per_step axis", flush=True)
-        gs = sorted(set(sz["updates"]) | {G0})
-        res_axes["updates_per_step"] = [tp(env, updates_per_step=g) for g in gs]
-        a0, b0 = _fit(gs, [r["s_per_iteration"] for r in res_axes["updates_per_step"]])
-        fits["updates_per_step"] = {"model": "s_per_iteration = a + b * G", "a_s_per_iteration": a0,
-                                    "b_s_per_update": b0,
-                                    "collect_s_per_iteration_measured": base_row["collect_s_per_iteration"]}
+        res_axes["updates_per_step"], fits["updates_per_step"] = axis_updates(sweep, base_row)
     if "num_envs" in fits and "updates_per_step" in fits:
-        b0 = fits["updates_per_step"]["b_s_per_update"]
-        cc, dc = fits["num_envs"]["collect_c_s"], fits["num_envs"]["collect_d_s_per_env"]
-        if b0 and dc and dc > 0 and G0 * b0 > cc:  # collection (cc + dc N) = updates (G b) at this N
-            fits["num_envs"]["crossover_num_envs_at_base_G"] = (G0 * b0 - cc) / dc
+        n_cross = crossover(fits, base["updates_per_step"])
+        if n_cross is not None:
+            fits["num_envs"]["crossover_num_envs_at_base_G"] = n_cross
     if "width" in axes:
-        print("width axis", flush=True)
-        ws = sorted(set(sz["width"]) | {W0})
-        res_axes["width"] = [tp(env, width=w) for w in ws]
+        res_axes["width"] = axis_width(sweep)
     if "horizon" in axes:
-        print("horizon axis (training)", flush=True)
-        import envs
+        res_axes["horizon_train"], res_axes["horizon_eval"], fits["horizon_eval"] = axis_horizon(sweep, a.env)
 
-        dt = float(envs.config(a.env).dt)
-        default_steps = int(round(float(envs.config(a.env).horizon) / dt))
-        rows = []
-        for h in sorted(set(sz["horizon_train"])):
-            e = env if h == default_steps else _make_env(a.env, horizon=h * dt)
-            r = tp(e, key_extra=() if h == default_steps else ("H", h))
-            r["horizon_steps"] = h
-            rows.append(r)
-        res_axes["horizon_train"] = rows
-        print(f"horizon axis (evaluation, {sz['eval_episodes']} rollouts)", flush=True)
-        res_axes["horizon_eval"] = []
-        for h in sorted(set(sz["horizon_eval"])):
-            r = eval_point(a.env, h, width=W0, depth=D, episodes=sz["eval_episodes"], sz=sz)
-            res_axes["horizon_eval"].append(r)
-            print(f"  H={h:5d}: eval {r['eval_s']:.3f} s ({r['rollout_steps_per_s']:,.0f} rollout steps/s), "
-                  f"monitor {r['monitor_s'] * 1e3:.2f} ms, first {r['first_eval_s']:.1f} s", flush=True)
-        a_h, b_h = _fit([r["horizon_steps"] for r in res_axes["horizon_eval"]],
-                        [r["eval_s"] for r in res_axes["horizon_eval"]])
-        fits["horizon_eval"] = {"model": "eval_s = a + b * H", "a_s": a_h, "b_s_per_step": b_h}
-
-    print("ceilings (bare updates, no env, no buffer)", flush=True)
-    ceiling: dict = {"critic": [], "sac": [], "sac_by_width": []}
-    for bsz in sorted(set(sz["ceiling_batches"]) | {B0}):
-        for kind in ("critic", "sac"):
-            r = ceiling_point(kind, feat_size=feat, action_size=m, width=W0, depth=D, batch=bsz, sz=sz)
-            ceiling[kind].append(r)
-            print(f"  {kind:6s} batch {bsz:5d} width {W0}: {r['updates_per_s']:10,.1f} updates/s, "
-                  f"XLA {r['flops_xla'] or float('nan'):.3g} FLOP vs analytic {r['flops_analytic']:.3g}", flush=True)
-    for w in sorted({r["width"] for r in res_axes.get("width", [])} - {W0}) + [W0]:
-        if w == W0:
-            r = dict(next(c for c in ceiling["sac"] if c["batch_size"] == B0))
-        else:
-            r = ceiling_point("sac", feat_size=feat, action_size=m, width=w, depth=D, batch=B0, sz=sz)
-            print(f"  sac    batch {B0:5d} width {w}: {r['updates_per_s']:10,.1f} updates/s", flush=True)
-        ceiling["sac_by_width"].append(r)
-    ceiling["sac_by_width"].sort(key=lambda r: r["width"])
-
-    # FLOPs per update (analytic and XLA), per width at the base batch, and the achieved FLOP/s.
-    by_width = {}
-    for c in ceiling["sac_by_width"]:
-        an = sac_update_flops(feat, m, (c["width"],) * D, B0)
-        by_width[str(c["width"])] = {"analytic": an["total"], "analytic_parts": an, "xla": c["flops_xla"],
-                                     "xla_bytes_accessed": c["bytes_accessed_xla"],
-                                     "policy_step_flops_per_env": mlp_flops([feat, *(c["width"],) * D, 2 * m])}
-    fl0 = by_width[str(W0)]
-    pk = peak["tflops"]
-    for r in res_axes.get("width", []):
-        f = by_width.get(str(r["width"]), {}).get("analytic")
-        r["flops_per_update"] = f
-        r["achieved_tflops"] = f * r["updates_per_s"] / 1e12 if f else None
-        r["fraction_of_peak"] = _frac(f, r["updates_per_s"], pk)
-    for r in ceiling["sac_by_width"] + ceiling["sac"] + ceiling["critic"]:
-        r["achieved_tflops"] = r["flops_analytic"] * r["updates_per_s"] / 1e12
-        r["fraction_of_peak"] = _frac(r["flops_analytic"], r["updates_per_s"], pk)
-
-    sac0 = next(c for c in ceiling["sac"] if c["batch_size"] == B0)
-    crit0 = next(c for c in ceiling["critic"] if c["batch_size"] == B0)
-    ups = base_row["updates_per_s"]
-    # Per update the trainer also runs 1/G of a policy forward over num_envs (the env step's action).
-    policy_per_update = fl0["policy_step_flops_per_env"] * N0 / G0
-    summary = {
-        "trainer_updates_per_s": ups,
-        "sac_ceiling_updates_per_s": sac0["updates_per_s"],
-        "trainer_over_sac_ceiling": ups / sac0["updates_per_s"],
-        "trainer_over_critic_ceiling": ups / crit0["updates_per_s"],
-        "pct_of_peak": None if pk is None else 100 * _frac(fl0["analytic"], ups, pk),
-        "achieved_gflops": fl0["analytic"] * ups / 1e9,
-        "critic_ceiling_updates_per_s": crit0["updates_per_s"],
-        "trainer_env_steps_per_s": base_row["env_steps_per_s"],
-        "collect_share_at_base": base_row["collect_share"],
-        "flops_per_update_analytic": fl0["analytic"],
-        "flops_per_update_xla": fl0["xla"],
-        "policy_flops_per_update": policy_per_update,
-        "sac_ceiling_pct_of_peak": None if pk is None else 100 * _frac(fl0["analytic"], sac0["updates_per_s"], pk),
-        "peak_tflops": pk,
-        "peak_is_estimate": peak["estimate"],
-        "within_2x_of_sac_ceiling": bool(ups * 2 >= sac0["updates_per_s"]),
-        "min_s_per_update_at_peak": None if pk is None else fl0["analytic"] / (pk * 1e12),
-    }
-    if "updates_per_step" in fits:
-        summary["fit_s_per_update"] = fits["updates_per_step"]["b_s_per_update"]
-        summary["fit_s_per_iteration_overhead"] = fits["updates_per_step"]["a_s_per_iteration"]
-    if "num_envs" in fits and "crossover_num_envs_at_base_G" in fits["num_envs"]:
-        summary["crossover_num_envs"] = fits["num_envs"]["crossover_num_envs_at_base_G"]
-
+    ceiling = ceilings(sz, base, feat, m, [r["width"] for r in res_axes.get("width", [])])
+    by_width = flops_by_width(ceiling, base, feat, m)
+    add_achieved(res_axes, ceiling, by_width, peak["tflops"])
+    summary = summarize(base_row, ceiling, by_width, fits, base, peak)
     res = {
         "benchmark": "cost_model", "quick": a.quick, "profile": profile, "env": f"{a.env} (analytic)",
         "backend": backend, "device_kind": peak["kind"], "devices": len(jax.devices()),
@@ -845,45 +933,13 @@ def main(argv=None) -> dict:
         "versions": _versions(), "machine": _machine(), "base": base, "sizes": sz,
         "peak": peak, "summary": summary, "axes": res_axes, "fits": fits, "ceiling": ceiling,
         "flops": {"convention": sac_update_flops.__doc__.strip().split("\n\n")[1].strip(),
-                  "feat_size": feat, "action_size": m, "batch_size": B0, "by_width": by_width},
-        "notes": [
-            "every rate is from the fastest timed call (chunk, scan or evaluation; the machine may be "
-            "shared: medians are kept as *_median, and each point's 1-min load average as loadavg_1min); "
-            "updates/s are counted by the trainer's own update counter",
-            "first_chunk_s includes compilation; compile_s_est = first_chunk_s - a collection chunk",
-            "horizon_train uses the env without a tube; horizon_eval adds a random ball tube and "
-            "phi1 scaled to the horizon",
-            "fraction_of_peak counts matmul FLOPs only (analytic); XLA's count adds elementwise work",
-        ],
+                  "feat_size": feat, "action_size": m, "batch_size": base["batch_size"], "by_width": by_width},
+        "notes": NOTES,
     }
     res["wall_s"] = time.time() - t_start
-
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    from benchmarks.run_all import _jsonable
-
-    with open(out, "w") as f:
-        json.dump(_jsonable(res), f, indent=1)
-    try:
-        plot(res, fig_path)
-        res["figure"] = fig_path
-    except Exception as e:  # the numbers must never be lost to the figure
-        print(f"figure failed: {type(e).__name__}: {e}", file=sys.stderr)
-        res["figure"] = None
-    with open(out, "w") as f:
-        json.dump(_jsonable(res), f, indent=1)
-
-    s = summary
-    print(f"trainer {s['trainer_updates_per_s']:,.1f} updates/s ({s['trainer_env_steps_per_s']:,.0f} env steps/s); "
-          f"bare SAC update {s['sac_ceiling_updates_per_s']:,.1f}/s -> ratio {s['trainer_over_sac_ceiling']:.2f}; "
-          f"bare critic {s['critic_ceiling_updates_per_s']:,.1f}/s -> ratio {s['trainer_over_critic_ceiling']:.3f}")
-    xf = s["flops_per_update_xla"]
-    print(f"FLOPs/update {s['flops_per_update_analytic']:.4g} analytic, {xf or float('nan'):.4g} XLA; "
-          f"achieved {s['achieved_gflops']:.3g} GFLOP/s = "
-          f"{(s['pct_of_peak'] if s['pct_of_peak'] is not None else float('nan')):.3g}% of "
-          f"{pk} TFLOP/s{' (estimate)' if peak['estimate'] else ''}")
-    print(f"wrote {out} and {fig_path} in {res['wall_s']:.1f} s")
+    _write(res, out, fig_path)
+    _print_summary(summary, peak, out, fig_path, res["wall_s"])
     return res
-
 
 if __name__ == "__main__":
     main()

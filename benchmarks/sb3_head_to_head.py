@@ -7,17 +7,17 @@ Requirements (the [h2h] extra): ``pip install torch==2.13.0 stable-baselines3 gy
     python benchmarks/sb3_head_to_head.py --configs experiments/spacecraft.toml --ours-s 95
     python benchmarks/sb3_head_to_head.py --quick                        # quickstart task, 30 s budget
 
-SB3 gets exactly our task: the env is ``stt_rl.train.build_task(config)``'s training env -- the
+SB3 gets exactly our task: the env is ``stt_rl.task.build_task(config)``'s training env -- the
 same dynamics, tube (loaded or synthesized as our run does), tube reward, time-augmented
-observation, horizon, initial set and training starts (``sac.tube_starts``) -- behind a gymnasium
-wrapper (`SttGymEnv`), and the network sees the same features as ours (``sac.obs_offset``/
-``obs_scale``, t/t_f and ``sac.tube_features``, via ``stt_rl.sac.trainer.make_features``).
+observation, horizon, initial set and training aids (``aids.tube_starts``, ``aids.tube_features``)
+-- behind a gymnasium wrapper (`SttGymEnv`), and the network sees the same features as ours
+(``sac.obs_offset``/``obs_scale`` and t/t_f, via ``stt_rl.sac.make_features``).
 Its SAC takes the config's network widths, learning rate, gamma, tau, batch size, buffer size,
 learning starts and initial temperature; the rest is SB3's usual SAC (one env, one gradient step
 per env step: ``--n-envs`` and ``--gradient-steps`` change that; torch on one thread, which ran
 20x faster than two on this 2-core machine for these small networks: ``--torch-threads``). Every ``--eval-every`` env steps
 its deterministic actor (copied into a JAX function) is judged by our evaluator
-(``stt_rl.evaluate.make_evaluator``: ``run.eval_episodes`` rollouts, the STL monitor on the spec),
+(``stt_rl.evaluator.make_evaluator``: ``run.eval_episodes`` rollouts, the STL monitor on the spec),
 the same judge as our runs. It stops at the first 100% evaluation or when the time budget is spent.
 
 The clock starts before the task is built (tube synthesis, JIT of the env and evaluator, SB3's set
@@ -176,17 +176,16 @@ def run(config: str, *, overrides: Sequence[str], seed: int, budget_s: float, ev
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from stt_rl import config as config_mod
-    from stt_rl.evaluate import make_evaluator, summarize
-    from stt_rl.sac.trainer import make_features
-    from stt_rl.train import build_task
+    from stt_rl import task as task_mod
+    from stt_rl.evaluator import make_evaluator, summarize
+    from stt_rl.sac import make_features
 
     torch.set_num_threads(torch_threads)
     torch.manual_seed(seed)
-    cfg = config_mod.load(config, list(overrides) + [f"run.seed={seed}"])
-    task = build_task(cfg)
-    features = make_features(cfg.sac, task.env.observation_size, task.tube, task.env)
-    Gym = make_gym_env(task.train_env, features, seed)  # the training starts ours gets (sac.tube_starts)
+    cfg = task_mod.load_config(config, list(overrides) + [f"run.seed={seed}"])
+    task = task_mod.build_task(cfg)
+    features = make_features(cfg.sac, len(task.env.state_names))
+    Gym = make_gym_env(task.train_env, features, seed)  # the training starts ours gets (aids.tube_starts)
     venv = DummyVecEnv([(lambda i=i: _seeded(Gym, seed * 1000 + i)) for i in range(n_envs)])
     s = cfg.sac
     model = sb3.SAC(

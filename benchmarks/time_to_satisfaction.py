@@ -14,7 +14,8 @@ the imports, the tube synthesis, every JIT compilation and every evaluation. ``p
 the whole process as seen from here (interpreter start to exit). A seed that never gets there
 within the config's ``run.total_steps`` counts as infinite (null in the JSON) in the median.
 
-``--compile-cache cold`` (default): each run gets a fresh, empty ``run.compile_cache`` folder, so
+``--compile-cache cold`` (default): each run gets a fresh, empty compile-cache folder (the train
+CLI's ``--compile-cache DIR``), so
 every XLA compilation is in its time, as in a first run on a new machine. ``warm``: the runs share
 one folder per config, filled first by an untimed run of the first seed (``warmup`` in the JSON);
 the timed runs then load the compiled functions (the rerun of a config, another seed, a resume).
@@ -90,15 +91,16 @@ def first_satisfaction(metrics_csv: Path) -> dict:
 
 def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *, timeout: float | None,
              final_eval: bool, compile_cache: Path | None = None) -> dict:
-    """One timed run. ``compile_cache``: its ``run.compile_cache`` folder (default: a fresh one
-    next to the run directory, emptied first: a cold start)."""
+    """One timed run. ``compile_cache``: its compile-cache folder (the train CLI's
+    ``--compile-cache``; default: a fresh one next to the run directory, emptied first: a cold
+    start)."""
     if run_dir.exists():
         shutil.rmtree(run_dir)
     if compile_cache is None:
         compile_cache = run_dir.parent / f"{run_dir.name}.xla"
         shutil.rmtree(compile_cache, ignore_errors=True)
     cmd = [sys.executable, "-m", "stt_rl.train", config, "run.stop_at_satisfaction=true", f"run.seed={seed}",
-           f"run.out_dir={run_dir}", f"run.compile_cache={compile_cache}", *overrides]
+           f"run.out_dir={run_dir}", "--compile-cache", str(compile_cache), *overrides]
     if not final_eval:
         cmd.append("--no-eval")
     run_dir.parent.mkdir(parents=True, exist_ok=True)

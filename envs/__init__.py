@@ -16,7 +16,7 @@ import pathlib
 
 from envs import _quiet  # noqa: F401  (first: imports MJX without its warp probe's two lines)
 from envs import config as _config
-from envs import wrappers
+from envs import aids, wrappers
 from envs.base import AnalyticEnv, DynamicsEnv, rk4
 from envs.config import CartpoleConfig, EnvConfig, SpacecraftConfig, TurtlebotConfig
 from envs.inputs import BallInput, BoxInput
@@ -73,7 +73,9 @@ def dynamics(name: str, backend: str = "analytic", **overrides) -> DynamicsEnv:
 
 
 def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
-    """The standard wrapper stack over a bare env, as `cfg` asks (see envs.wrappers).
+    """The standard wrapper stack over a bare env, as `cfg` asks (see envs.wrappers): disturbance,
+    tube reward, time, episode length, NaN guard, auto-reset. `env`: from `dynamics`; `cfg`: its
+    EnvConfig. The training aids (`envs.aids`) are not part of it: `stt_rl.task` adds them.
 
     With num_envs, the env is batched (`wrappers.Vmap`) below the NaN guard and the auto-reset,
     which then act once per batch (one lax.cond) instead of a select per environment: the fast
@@ -81,12 +83,6 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
     """
     if cfg.disturbance is not None:
         env = wrappers.Disturbance(env, cfg.disturbance)
-    if cfg.tube_starts > 0:
-        start_tube = cfg.start_tube if cfg.start_tube is not None else cfg.tube
-        if start_tube is None:
-            raise ValueError("tube_starts > 0 needs a tube (tube= or start_tube=) to draw the starts from")
-        env = wrappers.TubeStarts(env, start_tube, cfg.tube_starts, cfg.tube_starts_shrink,
-                                  cfg.tube_starts_rates, cfg.tube_starts_window)
     if cfg.tube is not None:
         env = wrappers.TubeReward(env, cfg.tube, cfg.reward_gains, cfg.reward_at, cfg.tube_evaluate)
     if cfg.time_feature:
@@ -101,16 +97,17 @@ def wrap(env: DynamicsEnv, cfg: EnvConfig, num_envs: int | None = None):
 
 
 def make(name: str, backend: str = "analytic", *, num_envs: int | None = None, **overrides):
-    """`name` in NAMES, `backend` in BACKENDS; `overrides` are fields of the env's config class
-    (dt, horizon, initial, substeps, tube, reward_gains, reward_at, disturbance, tube_starts,
-    tube_starts_shrink, tube_starts_rates, tube_starts_window, start_tube, auto_reset, time_feature,
-    and model parameters). Returns the wrapped brax Env: one environment, or with num_envs a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions)."""
+    """The wrapped brax Env `name` (in NAMES) on `backend` (in BACKENDS): one environment, or with
+    `num_envs` a batch of them (reset(key) -> [num_envs] states, step takes [num_envs, m] actions).
+    `overrides` are fields of the env's config class (dt, horizon, initial, substeps, tube,
+    reward_gains, reward_at, tube_evaluate, disturbance, auto_reset, time_feature, and model
+    parameters)."""
     cfg = config(name, **overrides)
     return wrap(dynamics(name, backend, _config=cfg), cfg, num_envs)
 
 
 __all__ = [
-    "make", "dynamics", "wrap", "config", "assets_dir", "wrappers", "NAMES", "BACKENDS",
+    "make", "dynamics", "wrap", "config", "assets_dir", "wrappers", "aids", "NAMES", "BACKENDS",
     "register", "registration", "load_factory", "Registration", "FactoryError",
     "DynamicsEnv", "AnalyticEnv", "rk4", "BoxInput", "BallInput",
     "EnvConfig", "TurtlebotConfig", "CartpoleConfig", "SpacecraftConfig",

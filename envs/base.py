@@ -25,6 +25,16 @@ from brax.envs.base import Env, State
 Array = jax.Array
 
 
+def state_indices(names: Sequence[str], state_names: Sequence[str]) -> np.ndarray:
+    """The positions of `names` (spec, tube or any variables) in `state_names`, the env's state
+    order, as an int array; a name that is not a state variable is a ValueError naming it."""
+    state_names = tuple(state_names)
+    missing = [v for v in names if v not in state_names]
+    if missing:
+        raise ValueError(f"variables {list(missing)} are not in the state {state_names}")
+    return np.asarray([state_names.index(v) for v in names], np.int32).reshape(len(names))
+
+
 def initial_box(initial: Mapping[str, Sequence[float] | float], state_names: Sequence[str]):
     """(lo, hi) arrays of the initial box, in state order; every state variable must be given."""
     unknown = sorted(set(initial) - set(state_names))

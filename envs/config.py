@@ -1,4 +1,4 @@
-"""Environment configs: frozen dataclasses whose defaults are the case studies of shared/CASES.md.
+"""Environment configs: frozen dataclasses whose defaults are the case studies (docs/case_studies.md).
 
 `envs.make(name, **overrides)` replaces fields of these; an unknown key is an error that lists the
 valid ones. Fields common to every environment live in `EnvConfig`.
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional
 
 
 def _box(**kw):
@@ -30,13 +30,6 @@ class EnvConfig:
     tube_evaluate: "table" (tube.at(k dt) tabulated once, looked up per step) or "direct".
     disturbance: None, or the bound b (scalar, per-variable sequence or {variable: b}) of the additive
       disturbance w ~ U[-b, b] added to the post-step state; seeded by the episode's rng.
-    tube_starts: the probability that a reset starts at a random time inside the tube instead of at
-      t = 0 in the initial set (`wrappers.TubeStarts`; for training). 0 turns it off.
-    tube_starts_shrink: TubeStarts draws inside the tube shrunk about its centre by this factor.
-    tube_starts_rates: TubeStarts also sets the tube variables' rates (state variables v_dot) to the
-      tube centre's rate.
-    tube_starts_window: (a, b) seconds: TubeStarts draws its start times there (empty: anywhere).
-    start_tube: the tube TubeStarts draws from (None: `tube`).
     auto_reset: reset to a fresh random initial state when an episode ends.
     time_feature: append t / t_f to the observation (the time-aware SAC needs it).
     """
@@ -50,11 +43,6 @@ class EnvConfig:
     reward_at: str = "next"
     tube_evaluate: str = "table"
     disturbance: Any = None
-    tube_starts: float = 0.0
-    tube_starts_shrink: float = 0.5
-    tube_starts_rates: bool = False
-    tube_starts_window: Sequence[float] = ()
-    start_tube: Any = None
     auto_reset: bool = True
     time_feature: bool = True
 
@@ -107,6 +95,8 @@ class SpacecraftConfig(EnvConfig):
 
 
 def apply_overrides(config, overrides: Mapping[str, Any]):
+    """`config` (an EnvConfig) with the fields in `overrides` replaced; an unknown field is a
+    TypeError that lists the valid ones."""
     valid = [f.name for f in dataclasses.fields(config)]
     unknown = sorted(set(overrides) - set(valid))
     if unknown:

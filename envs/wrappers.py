@@ -3,10 +3,11 @@
 
 The canonical stack (what `envs.make` builds, innermost first):
 
-    DynamicsEnv -> Disturbance -> TubeStarts -> TubeReward -> TimeAugmentation -> EpisodeLength
+    DynamicsEnv -> Disturbance -> TubeReward -> TimeAugmentation -> EpisodeLength
                 -> NonFiniteGuard -> AutoReset
 
-(TubeStarts only when asked for: it changes the training start distribution.)
+The training aids (tube starts, tube features, the training episode limit, action repeat) are
+wrappers too, in `envs.aids`; `stt_rl.task` composes the training run's stack.
 
 Every wrapper keeps the contract: `obs[..., :n]` is the physical state, `info["step"]` the clock.
 All work on one environment and under `jax.vmap`; `AutoReset` also takes a batched env (`Vmap`),
@@ -15,7 +16,6 @@ where it resets with one `lax.cond` per batch instead of a select per environmen
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any, Mapping, Sequence
 
 import jax
@@ -24,7 +24,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from brax.envs.base import Wrapper as _BraxWrapper
 
-from envs.base import DynamicsEnv
+from envs.base import DynamicsEnv, state_indices
 
 
 def sum_last(x):
@@ -40,14 +40,15 @@ class Wrapper(_BraxWrapper):
     """brax's wrapper: forwards reset/step/sizes, and any other attribute, to `self.env`."""
 
 
-def _as_raw_key(rng):
+def raw_key(rng):
+    """A raw uint32 key from a typed or raw PRNG key (raw keys select cleanly under jnp.where)."""
     if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
         return jax.random.key_data(rng)
     return rng
 
 
-def _where(pred, a, b):
-    """Per-leaf select with a scalar or leading-batch predicate."""
+def select(pred, a, b):
+    """Per-leaf `jnp.where(pred, a, b)` over two pytrees, with a scalar or leading-batch `pred`."""
     def sel(x, y):
         p = jnp.reshape(pred, pred.shape + (1,) * (x.ndim - pred.ndim))
         return jnp.where(p, x, y)
@@ -63,32 +64,6 @@ def per_variable(value, names: Sequence[str], what: str) -> np.ndarray:
         return np.asarray([float(value.get(n, 0.0)) for n in names], np.float32)
     arr = np.broadcast_to(np.asarray(value, np.float32), (len(names),)).copy()
     return arr
-
-
-def tube_indices(tube: Any, state_names: Sequence[str]) -> np.ndarray:
-    """Indices of the tube's variables in the state (a rect or ball tube, matched by name)."""
-    shape = getattr(tube, "shape", None)
-    if shape not in ("rect", "ball"):
-        raise ValueError(f"tube.shape must be 'rect' or 'ball', got {shape!r}")
-    names = tuple(state_names)
-    missing = [v for v in tube.variables if v not in names]
-    if missing:
-        raise ValueError(f"tube variables {missing} are not state variables {names}")
-    return np.asarray([names.index(v) for v in tube.variables])
-
-
-def tube_table(tube: Any, dt: float, num_steps: int):
-    """Per step k = 0..num_steps, at t = k dt: the tube's centre c, half-width h (rect: per
-    dimension; ball: the radius, repeated per dimension) and the centre's rate c' (central
-    differences), float32 arrays [num_steps + 1, d]."""
-    t = np.arange(int(num_steps) + 1, dtype=np.float32) * np.float32(dt)
-    a, b = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t)))
-    if tube.shape == "rect":
-        c, h = (a + b) / 2, (b - a) / 2
-    else:
-        c, h = a, np.broadcast_to(b.reshape(-1, 1), a.shape)
-    rate = np.gradient(c, float(dt), axis=0) if num_steps > 0 else np.zeros_like(c)
-    return tuple(np.asarray(v, np.float32) for v in (c, h, rate))
 
 
 class TimeAugmentation(Wrapper):
@@ -130,7 +105,7 @@ class TubeReward(Wrapper):
         self.evaluate = evaluate
         if at not in ("next", "current"):
             raise ValueError(f"TubeReward at= must be 'next' or 'current', got {at!r}")
-        idx = tube_indices(tube, env.state_names)
+        idx = state_indices(tube.variables, env.state_names)
         shape = tube.shape
         self.tube = tube
         self.at = at
@@ -238,8 +213,8 @@ class NonFiniteGuard(Wrapper):
         metrics = dict(new.metrics)
         metrics["nonfinite"] = state.metrics["nonfinite"] + bad.astype(new.reward.dtype)
         return new.replace(
-            pipeline_state=_where(bad, state.pipeline_state, new.pipeline_state),
-            obs=_where(bad, state.obs, new.obs),
+            pipeline_state=select(bad, state.pipeline_state, new.pipeline_state),
+            obs=select(bad, state.obs, new.obs),
             reward=jnp.where(bad, jnp.asarray(self.nonfinite_reward, new.reward.dtype), new.reward),
             done=jnp.where(bad, jnp.ones_like(new.done), new.done),
             metrics=metrics, info=info)
@@ -264,9 +239,9 @@ class AutoReset(Wrapper):
         info = dict(new.info)
         info["final_obs"] = new.obs
         info["step"] = jnp.where(done, fresh.info["step"], new.info["step"])
-        info["rng"] = _where(done, fresh.info["rng"], new.info["rng"])
-        return new.replace(pipeline_state=_where(done, fresh.pipeline_state, new.pipeline_state),
-                           obs=_where(done, fresh.obs, new.obs), info=info)
+        info["rng"] = select(done, fresh.info["rng"], new.info["rng"])
+        return new.replace(pipeline_state=select(done, fresh.pipeline_state, new.pipeline_state),
+                           obs=select(done, fresh.obs, new.obs), info=info)
 
     def step(self, state, action):
         new = self.env.step(state, action)
@@ -317,135 +292,6 @@ class Disturbance(Wrapper):
         return state
 
 
-class TubeStarts(Wrapper):
-    """Training starts along the tube: reference state initialization (Peng et al., DeepMimic 2018).
-
-    With probability `prob` a reset starts the episode at a random step k0 in [1, num_steps - 1]
-    (so at t0 = k0 dt, shorter by k0 steps) with the tube's variables drawn uniformly inside the
-    tube at t0, shrunk about its centre by `shrink` (rect: the box's half-widths; ball: the
-    radius); the other state variables keep their draw from the initial set. Otherwise the reset is
-    the usual one (k0 = 0, x0 in the initial set). Every trajectory that stays in the tube satisfies
-    the spec, so these are states a satisfying run passes through: the agent sees the late phases
-    of the task from the first episodes on, instead of only after it has learnt the early ones.
-    With `rates`, the rate of each tube variable v (the state variable named v_dot, e.g. the
-    cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
-    state initialization sets the whole state: a pendulum started half-way up its swing then has
-    the swing's speed. `window` = (a, b) seconds draws t0 in [a, b] instead of over the whole
-    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the
-    initial set. The state pytree is unchanged.
-    """
-
-    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False,
-                 window: Sequence[float] = ()):
-        super().__init__(env)
-        if not 0.0 <= float(prob) <= 1.0:
-            raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
-        if not 0.0 <= float(shrink) <= 1.0:
-            raise ValueError(f"tube_starts_shrink must be in [0, 1], got {shrink}")
-        self._idx = tube_indices(tube, env.state_names).astype(np.int32)
-        self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
-        K = int(env.num_steps)  # starts at k0 <= K - 1
-        c, h, rate = tube_table(tube, env.dt, K)
-        self._centre, self._half = c[:K], h[:K]
-        self._k_range = (1, max(K, 2))  # k0 in [lo, hi)
-        if len(window):
-            if len(window) != 2 or not 0.0 <= float(window[0]) < float(window[1]):
-                raise ValueError(f"tube_starts_window must be [a, b] seconds with 0 <= a < b, got {list(window)}")
-            lo = max(1, int(math.ceil(float(window[0]) / float(env.dt) - 1e-9)))
-            hi = min(K - 1, int(math.floor(float(window[1]) / float(env.dt) + 1e-9)))
-            if hi < lo:
-                raise ValueError(f"tube_starts_window {list(window)} holds no step in [dt, t_f - dt]")
-            self._k_range = (lo, hi + 1)
-        names = tuple(env.state_names)
-        pairs = [(names.index(f"{v}_dot"), i) for i, v in enumerate(tube.variables) if f"{v}_dot" in names]
-        if rates and not pairs:
-            raise ValueError(f"tube_starts_rates: the state {names} has no rate variable (named v_dot) "
-                             f"of the tube's variables {tuple(tube.variables)}")
-        self._rate_idx = np.asarray([p[0] for p in pairs] if rates else [], np.int32)
-        self._rate = rate[:K][:, [p[1] for p in pairs]] if rates else np.zeros((K, 0), np.float32)
-
-    def reset(self, rng):
-        rng = _as_raw_key(rng)
-        rng, k_use, k_step, k_x = jax.random.split(rng, 4)
-        state = self.env.reset(rng)
-        K = self._centre.shape[0]
-        k0 = jax.random.randint(k_step, (), *self._k_range)
-        use = (jax.random.uniform(k_use) < self.prob) & (K > 1)
-        c, h = jnp.asarray(self._centre)[k0], jnp.asarray(self._half)[k0]
-        d = self._idx.shape[0]
-        if self.tube.shape == "rect":
-            z = c + self.shrink * h * jax.random.uniform(k_x, (d,), jnp.float32, -1.0, 1.0)
-        else:  # uniform in the ball of radius shrink * r(t0)
-            k_dir, k_rad = jax.random.split(k_x)
-            v = jax.random.normal(k_dir, (d,), jnp.float32)
-            v = v / jnp.maximum(jnp.linalg.norm(v), 1e-12)
-            z = c + self.shrink * h * jax.random.uniform(k_rad) ** (1.0 / d) * v
-        x = state.obs.at[self._idx].set(z)
-        if self._rate_idx.size:
-            x = x.at[self._rate_idx].set(jnp.asarray(self._rate)[k0])
-        started = self.env.replace_physical_state(state, x)
-        info = dict(started.info)
-        info["step"] = k0.astype(state.info["step"].dtype)
-        started = started.replace(info=info)
-        return _where(use, started, state)
-
-
-class TrainingEpisodeLimit(Wrapper):
-    """Ends an episode after `max_steps` steps of its own (from its start, wherever in time that
-    is) as a truncation: done = 1, info["truncation"] = 1, so the trainer bootstraps from V(x, t)
-    there (partial-episode bootstrapping, Pardo et al. 2018). With the time in the observation the
-    values are still those of the full-horizon task; the episodes are only shorter, so with
-    `TubeStarts` the agent sees many more start times and far less of a failed episode's tail.
-    """
-
-    def __init__(self, env: Env, max_steps: int):
-        super().__init__(env)
-        if int(max_steps) != max_steps or max_steps < 1:
-            raise ValueError(f"training episode limit must be an integer >= 1 steps, got {max_steps!r}")
-        self.max_steps = int(max_steps)
-
-    def reset(self, rng):
-        state = self.env.reset(rng)
-        state.info["age"] = jnp.zeros((), jnp.int32)
-        return state
-
-    def step(self, state, action):
-        new = self.env.step(state, action)
-        age = state.info["age"] + 1
-        cut = (age >= self.max_steps) & (new.done <= 0)
-        info = dict(new.info)
-        info["age"] = age
-        info["truncation"] = jnp.where(cut, 1.0, new.info["truncation"]).astype(new.reward.dtype)
-        return new.replace(done=jnp.where(cut, jnp.ones_like(new.done), new.done), info=info)
-
-
-class ActionRepeat(Wrapper):
-    """Holds each action for `repeat` env steps: a controller with sampling period repeat * dt.
-
-    One `step` takes `repeat` steps of the wrapped env with the same action and returns the last
-    state, with the rewards of the steps summed. After a step that ends the episode (done) the
-    remaining ones are skipped: the state, done and truncation are those of that step. The signal
-    the STL monitor judges is still the wrapped env's, sampled every dt (the evaluator holds the
-    action the same way, `stt_rl.evaluate.rollout(action_repeat=...)`).
-    """
-
-    def __init__(self, env: Env, repeat: int):
-        super().__init__(env)
-        if int(repeat) != repeat or repeat < 1:
-            raise ValueError(f"action repeat must be an integer >= 1, got {repeat!r}")
-        self.action_repeat = int(repeat)
-
-    def step(self, state, action):
-        new = self.env.step(state, action)
-        total, ended = new.reward, new.done > 0
-        for _ in range(self.action_repeat - 1):  # unrolled: XLA fuses the steps
-            nxt = self.env.step(new, action)
-            total = total + jnp.where(ended, 0.0, nxt.reward).astype(total.dtype)
-            new = _where(ended, new, nxt)
-            ended = ended | (nxt.done > 0)
-        return new.replace(reward=total)
-
-
 class Vmap(Wrapper):
     """A batch of `num_envs` environments: reset(rng) splits one key, step takes [B, m] actions."""
 
@@ -454,7 +300,7 @@ class Vmap(Wrapper):
         self.num_envs = int(num_envs)
 
     def reset(self, rng):
-        rng = _as_raw_key(rng)
+        rng = raw_key(rng)
         keys = jax.random.split(rng, self.num_envs) if rng.ndim == 1 else rng
         return jax.vmap(self.env.reset)(keys)
 

@@ -16,8 +16,8 @@ first metrics.csv row whose eval_satisfaction is 1 (the train CLI's clock: from 
 start, JIT and tube loading included), meaningful for runs with run.stop_at_satisfaction=true.
 The figures reuse stt_rl.tubes.plot.plot_tube (regions, tube, 3-D view) and draw the evaluation
 rollouts of eval.npz over it; the disturbance curve rebuilds the run's environment with
-env.overrides.disturbance = b (stt_rl.train.build_task) and evaluates the best checkpoint with
-stt_rl.evaluate.make_evaluator, so the STL monitor judges every rollout.
+env.overrides.disturbance = b (stt_rl.task.build_task, on the run's own tube) and evaluates the
+best checkpoint with stt_rl.task.build_evaluator, so the STL monitor judges every rollout.
 """
 from __future__ import annotations
 
@@ -30,6 +30,12 @@ import os
 import sys
 
 import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:  # python experiments/report.py
+    sys.path.insert(0, ROOT)
+
+from envs.base import state_indices  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIG_DIR = os.path.join(HERE, "figures")
@@ -240,11 +246,11 @@ def _load_npz(run_dir):
 
 
 def _task(run_dir, overrides=()):
-    from stt_rl import config as config_mod
-    from stt_rl.train import build_task
+    """(config, Task) of a run directory, rebuilt on its own tube."""
+    from stt_rl import task as task_mod
 
-    cfg = config_mod.load(os.path.join(run_dir, "config.toml"), list(overrides))
-    return cfg, build_task(cfg, run_dir=run_dir)
+    cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"), list(overrides))
+    return cfg, task_mod.build_task(cfg, run_dir=run_dir)
 
 
 def turtlebot_figure(run_dir, out_dir=FIG_DIR, max_rollouts=40):
@@ -256,7 +262,7 @@ def turtlebot_figure(run_dir, out_dir=FIG_DIR, max_rollouts=40):
     d = _load_npz(run_dir)
     X, t, sat = d["states"][:max_rollouts], d["times"], d["satisfied"][:max_rollouts]
     names = tuple(task.env.state_names)
-    ix, iy = names.index("x"), names.index("y")
+    ix, iy = state_indices(("x", "y"), names)
     fig = plot_tube(task.tube, task.spec, title=f"turtlebot, phi1: {len(X)} of {len(d['states'])} evaluation "
                     f"rollouts ({100 * d['satisfied'].mean():.1f}% satisfy phi1), RL policy in the tube")
     ax_x, ax_y, ax2, ax3 = fig.axes[:4]
@@ -295,11 +301,11 @@ def spacecraft_figure(run_dir, out_dir=FIG_DIR, max_rollouts=40, analytic=True):
     fig = plot_tube(task.tube, task.spec, title=f"spacecraft, phi3: {len(X)} of {len(d['states'])} evaluation "
                     f"rollouts ({100 * d['satisfied'].mean():.1f}% satisfy phi3), RL policy in the tube")
     axes = fig.axes
-    for i, v in enumerate(task.tube.variables):
-        j = names.index(v)
+    cols = state_indices(task.tube.variables, names)
+    for i, j in enumerate(cols):
         for k in range(len(X)):
             axes[i].plot(t, X[k, :, j], color="k" if sat[k] else "tab:red", lw=0.5, alpha=0.6)
-    i0, i1, i2 = (names.index(v) for v in task.tube.variables[:3])
+    i0, i1, i2 = cols[:3]
     for k in range(len(X)):
         axes[3].plot(X[k, :, i0], X[k, :, i1], color="k", lw=0.5, alpha=0.6)
         axes[4].plot(X[k, :, i0], X[k, :, i1], X[k, :, i2], color="k", lw=0.5, alpha=0.7)
@@ -355,14 +361,13 @@ def disturbance_curve(run_dir, bounds=None, episodes=1000, seed=0, checkpoint="b
     import jax
 
     from stt_rl import checkpoint as ckpt
-    from stt_rl import config as config_mod
-    from stt_rl.evaluate import make_evaluator, summarize
-    from stt_rl.train import build_task, build_trainer
+    from stt_rl import task as task_mod
+    from stt_rl.evaluator import summarize
 
-    cfg = config_mod.load(os.path.join(run_dir, "config.toml"))
+    cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     bounds = list(bounds if bounds is not None else DEFAULT_BOUNDS.get(cfg.env.name, [0.0, 0.01, 0.1]))
-    task = build_task(cfg, run_dir=run_dir)
-    trainer = build_trainer(cfg, task.train_env, task.tube)
+    task = task_mod.build_task(cfg, run_dir=run_dir)
+    trainer = task_mod.build_trainer(cfg, task.train_env)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     state, step = mgr.restore(trainer, which=checkpoint)
     mgr.close()
@@ -371,9 +376,9 @@ def disturbance_curve(run_dir, bounds=None, episodes=1000, seed=0, checkpoint="b
     for b in bounds:
         env_cfg = dataclasses.replace(cfg.env, overrides={**cfg.env.overrides,
                                                           "disturbance": None if b == 0 else float(b)})
-        tb = build_task(cfg.replace(env=env_cfg), run_dir=run_dir)
-        evaluate, _ = make_evaluator(tb.env, trainer.policy, tb.spec, tb.tube, episodes=episodes,
-                                     until=cfg.spec.until, action_repeat=trainer.action_repeat)
+        cfg_b = cfg.replace(env=env_cfg)
+        evaluate, _ = task_mod.build_evaluator(cfg_b, task_mod.build_task(cfg_b, run_dir=run_dir), trainer,
+                                               episodes=episodes)
         key = jax.random.fold_in(jax.random.PRNGKey(seed), 0xD157)
         s = summarize(jax.device_get(evaluate(params, key)))
         out.append(dict(bound=float(b), satisfaction=s["satisfaction"], robustness_mean=s["robustness_mean"],

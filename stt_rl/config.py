@@ -6,7 +6,8 @@
 Overrides are ``section.key=value`` with the value parsed as a TOML literal (``3``, ``1e-3``,
 ``true``, ``"mjx"``, ``[256, 256]``; a bare word that is not a TOML literal is taken as a string).
 Table-valued keys take dotted sub-keys: ``env.overrides.mass=2.0``. An unknown section or key is an
-error that lists the valid ones; a value of the wrong type is an error that names the key.
+error that lists the valid ones, a key of an earlier version one that names its new place, and a
+value of the wrong type one that names the key. The TOML reading and writing is ``config_io``.
 
 Paths inside a config file (``spec.path``, ``tube.path``) are relative to that file; paths given
 on the command line are relative to the current directory, and so is ``run.out_dir``.
@@ -14,22 +15,18 @@ on the command line are relative to the current directory, and so is ``run.out_d
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-import re
-import tomllib
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Optional, Union
+
+from stt_rl.config_io import ConfigError, build_section, dumps_tables, parse_override, read_toml
 
 __all__ = [
-    "Config", "EnvConfig", "SpecConfig", "TubeConfig", "RewardConfig", "SACConfig", "RunConfig",
-    "ConfigError", "load", "from_dict", "apply_overrides", "to_dict", "dumps", "parse_override",
+    "Config", "EnvConfig", "SpecConfig", "TubeConfig", "RewardConfig", "SACConfig", "AidsConfig",
+    "RunConfig", "ConfigError", "MOVED", "SECTIONS", "load", "from_dict", "apply_overrides",
+    "to_dict", "dumps", "parse_override",
 ]
-
-
-class ConfigError(ValueError):
-    """A config that cannot be used: unknown key, wrong type, bad override syntax."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +40,8 @@ class EnvConfig:
     dt: Optional[float] = None
     """Control step in seconds; None keeps the environment's default."""
     overrides: dict = field(default_factory=dict)
-    """Further keyword arguments for ``envs.make`` (e.g. a disturbance bound)."""
+    """Fields of the env's config (``envs.config``): model parameters, ``horizon``, ``initial``,
+    ``substeps``, ``disturbance`` (a bound), ``reward_at``, ``tube_evaluate``."""
 
 
 @dataclass(frozen=True)
@@ -51,13 +49,14 @@ class SpecConfig:
     """[spec]: the STL specification the run must satisfy."""
 
     path: str = ""
-    """Spec TOML (see DESIGN.md); relative to the config file. Or give the spec inline below."""
+    """A spec TOML (README, "Write your own spec"), relative to the config file; or give the spec
+    inline with the keys below."""
     variables: tuple[str, ...] = ()
     """Inline spec: the state variables, in order (used when ``formula`` is set)."""
     horizon: Optional[float] = None
     """Inline spec: t_f in seconds."""
     formula: str = ""
-    """Inline spec: the STL formula text (spec language of DESIGN.md)."""
+    """Inline spec: the STL formula text (README, "Write your own spec")."""
     regions: dict = field(default_factory=dict)
     """Inline spec: named regions, as in a spec file's [spec.regions]."""
     initial: dict = field(default_factory=dict)
@@ -68,18 +67,55 @@ class SpecConfig:
 
 @dataclass(frozen=True)
 class TubeConfig:
-    """[tube]: load a tube, or synthesize one from the spec."""
+    """[tube]: load a tube (``path``), or synthesize one from the spec with these settings.
+
+    The synthesis keys are those of a spec file's ``[tube]`` table (the fields of
+    ``stt_rl.tubes.SynthesisSettings``). A key left out takes the value of the ``[tube]`` table of
+    the spec file named by ``spec.path``, if it has one, else the synthesizer's default; so this
+    table overrides the spec file's. Two keys default to the run's instead: ``dt`` to the env's
+    step (the tube's guarantee holds at the sampling period the monitor judges), and ``until`` to
+    ``spec.until``. With ``path`` the tube is loaded as it is: the synthesis keys are not used
+    (``tube.path=...`` on the command line replaces a config's synthesized tube).
+    """
 
     path: str = ""
-    """A tube JSON to load; empty to synthesize from the spec."""
-    shape: str = "rect"
-    """"rect" (hyper-rectangle) or "ball" (spherical) tube."""
+    """A tube JSON to load (relative to the config file); empty: synthesize from the spec."""
+    shape: Optional[str] = None
+    """"rect" (hyper-rectangle) or "ball" (spherical) tube; with ``path``, checked against the file."""
+    variables: Optional[tuple[str, ...]] = None
+    """The state variables the tube constrains (default: those the formula reads)."""
     basis: Optional[str] = None
-    """Basis of the tube's curves, passed to ``stt_rl.tubes.synthesize`` (None: its default)."""
+    """"bspline" or "bernstein" curves."""
     degree: Optional[int] = None
-    """Degree of the tube's curves (None: the synthesizer's default)."""
-    options: dict = field(default_factory=dict)
-    """Further keyword arguments for ``stt_rl.tubes.synthesize``."""
+    """Degree of the tube's curves (3 for a B-spline, 6 for Bernstein)."""
+    segments: Optional[int] = None
+    """Knot spans of the B-spline (default: about one per second, 8..40)."""
+    cell: Optional[float] = None
+    """Length of the convex-hull cells in seconds (default: half a span)."""
+    or_cell: Optional[float] = None
+    """Pieces (s) on which a disjunction over an interval picks one disjunct (default: a span)."""
+    eta: Optional[Union[float, dict]] = None
+    """Minimum width (rect: a number or {variable: width}) or radius (ball)."""
+    dt: Optional[float] = None
+    """The sampling period the guarantee is for (default: the env's dt)."""
+    max_witnesses: Optional[int] = None
+    """Candidate witness windows per eventually/until chunk."""
+    smoothness: Optional[float] = None
+    """Weight of the L1 second-difference regulariser."""
+    width_weight: Optional[float] = None
+    """Weight of the pull of the widths (rect) or the radius (ball) towards ``target_width``."""
+    target_width: Optional[Union[float, dict]] = None
+    """Preferred width per variable (rect) or radius (ball) where the spec leaves room."""
+    time_limit: Optional[float] = None
+    """MILP wall-clock limit in seconds."""
+    mip_gap: Optional[float] = None
+    """Relative MILP gap at which the solver stops."""
+    keep_margin: Optional[float] = None
+    """The smoothing LP keeps this fraction of the best margin."""
+    until: Optional[str] = None
+    """Until semantics the tube is certified for (default: ``spec.until``)."""
+    bounds: Optional[dict] = None
+    """{variable: [lo, hi]} ranges of the tube functions (default: from the spec)."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +141,7 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class SACConfig:
-    """[sac]: the time-aware Soft Actor-Critic."""
+    """[sac]: the time-aware Soft Actor-Critic's own hyper-parameters (``stt_rl.sac.make_train``)."""
 
     num_envs: int = 128
     """Parallel environments, stepped together (sharded over devices)."""
@@ -113,11 +149,6 @@ class SACConfig:
     """Transitions per gradient update (global, over all devices)."""
     updates_per_step: int = 16
     """Gradient updates per vectorised env step, i.e. per num_envs transitions (as in brax)."""
-    action_repeat: int = 1
-    """Hold each action for this many env steps (the controller's sampling period is
-    action_repeat * dt): one transition spans them, its reward is their sum, and gamma discounts
-    per transition. Evaluation holds the mean action the same way; the monitor still judges every
-    dt sample."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Widths of the actor's and critics' hidden layers."""
     layer_norm: bool = False
@@ -139,32 +170,12 @@ class SACConfig:
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True
-    """Feed t / t_f (the last observation entry) to actor and critics; false drops it (ablation)."""
+    """Feed t / t_f (the observation entry after the state) to actor and critics; false drops it
+    (the ablation; the tube features go with it)."""
     obs_offset: tuple[float, ...] = ()
     """Subtracted from the physical state before the networks (empty: 0)."""
     obs_scale: tuple[float, ...] = ()
     """The physical state is divided by this after the offset (empty: 1)."""
-    tube_features: bool = False
-    """Also feed the networks the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube centre's
-    rate c_i'(t), per tube dimension: functions of [x, t], in the tube's coordinates."""
-    tube_lookahead: tuple[float, ...] = ()
-    """With tube_features: also the centre's move ahead, (c_i(t + d) - c_i(t)) / h_i(t) for each
-    d (seconds) here, clipped at the horizon: where the tube goes next, as a tracking controller's
-    preview of its reference (still a function of t alone)."""
-    tube_starts: float = 0.0
-    """Probability that a training episode starts at a random time t0, inside the tube at t0
-    (reference state initialization; ``envs.wrappers.TubeStarts``), instead of at t = 0 in the
-    initial set. Evaluation always starts from the initial set. 0 turns it off."""
-    tube_starts_shrink: float = 0.5
-    """Tube starts are drawn inside the tube shrunk about its centre by this factor."""
-    tube_starts_rates: bool = False
-    """Tube starts also set the rate of each tube variable v (the state variable v_dot) to the tube
-    centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
-    tube_starts_window: tuple[float, ...] = ()
-    """[a, b] seconds: tube starts draw their time t0 in [a, b] (empty: anywhere in the horizon)."""
-    train_episode_length: float = 0.0
-    """Seconds: training episodes end after this long, wherever they started, as a truncation (the
-    critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0
@@ -173,11 +184,46 @@ class SACConfig:
 
 
 @dataclass(frozen=True)
+class AidsConfig:
+    """[aids]: training aids, all off by default (``envs.aids``, composed by ``stt_rl.task``).
+    None changes what the policy is judged on: the evaluation env starts at t = 0 in the spec's
+    initial set, runs the full horizon at dt, and the STL monitor decides."""
+
+    tube_starts: float = 0.0
+    """Probability that a training episode starts at a random time t0, inside the tube at t0
+    (reference state initialization; ``envs.aids.TubeStarts``), instead of at t = 0 in the initial
+    set. 0 turns it off."""
+    tube_starts_shrink: float = 0.5
+    """Tube starts are drawn inside the tube shrunk about its centre by this factor, in [0, 1]."""
+    tube_starts_rates: bool = False
+    """Tube starts also set the rate of each tube variable v (the state variable v_dot) to the tube
+    centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
+    tube_starts_window: tuple[float, ...] = ()
+    """[a, b] seconds: tube starts draw their time t0 in [a, b] (empty: anywhere in the horizon)."""
+    tube_features: bool = False
+    """The observation also carries the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube
+    centre's rate c_i'(t) (over sac.obs_scale_i), per tube dimension: functions of [x, t], in the
+    tube's coordinates (``envs.aids.TubeFeatures``). Needs sac.time_aware."""
+    tube_lookahead: tuple[float, ...] = ()
+    """With tube_features: also the centre's move ahead, (c_i(t + d) - c_i(t)) / h_i(t) for each
+    d (seconds) here, clipped at the horizon: where the tube goes next, as a tracking controller's
+    preview of its reference (still a function of t alone)."""
+    episode_length: float = 0.0
+    """Seconds: training episodes end after this long, wherever they started, as a truncation (the
+    critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes."""
+    action_repeat: int = 1
+    """Hold each action for this many env steps (the controller's sampling period is
+    action_repeat * dt): one transition spans them, its reward is their sum, and gamma discounts
+    per transition. Evaluation holds the mean action the same way; the monitor still judges every
+    dt sample."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """[run]: length, evaluation, output."""
 
     total_steps: int = 1_000_000
-    """Training length in env steps summed over environments (transitions x sac.action_repeat)."""
+    """Training length in env steps summed over environments (transitions x aids.action_repeat)."""
     seed: int = 0
     """Seed of everything: networks, exploration, env resets, evaluation."""
     eval_every: int = 100_000
@@ -200,111 +246,73 @@ class RunConfig:
     """Write TensorBoard events to the run directory."""
     figures: bool = True
     """Draw figures at the end of the run."""
-    compile_cache: str = "auto"
-    """JAX's persistent compilation cache for ``python -m stt_rl.train``: a directory, "auto"
-    ($JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/stt-rl/xla) or "" (off). A rerun whose
-    compiled functions have the same shapes and settings (another seed, a resume) loads them
-    instead of compiling again."""
+    compile_cache: bool = True
+    """Use JAX's persistent compilation cache (the train and evaluate CLIs): a rerun whose compiled
+    functions have the same shapes and settings (another seed, a resume) loads them instead of
+    compiling again. Only on or off here: the folder is ``--compile-cache DIR``, else
+    $JAX_COMPILATION_CACHE_DIR, else ~/.cache/stt-rl/xla (``stt_rl.task.use_compile_cache``)."""
 
 
 @dataclass(frozen=True)
 class Config:
+    """The run config: one field per TOML table, and the file it was read from (``source``)."""
+
     env: EnvConfig = field(default_factory=EnvConfig)
     spec: SpecConfig = field(default_factory=SpecConfig)
     tube: TubeConfig = field(default_factory=TubeConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     sac: SACConfig = field(default_factory=SACConfig)
+    aids: AidsConfig = field(default_factory=AidsConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    source: Optional[str] = field(default=None, compare=False)
+    """The TOML file this config was loaded from (None: built in code); errors name it."""
 
     def replace(self, **sections) -> "Config":
+        """A copy with the given sections (or ``source``) replaced."""
         return dataclasses.replace(self, **sections)
 
 
-SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Config)}  # type: ignore[misc]
+SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Config)  # type: ignore[misc]
+                             if f.name != "source"}
 _PATH_KEYS = {("spec", "path"), ("tube", "path")}
 
-
-# --------------------------------------------------------------------------- type checking
-
-
-def _type_name(tp) -> str:
-    if tp is type(None):
-        return "none"
-    origin = typing.get_origin(tp)
-    if origin is typing.Union:
-        return " or ".join(_type_name(a) for a in typing.get_args(tp))
-    if origin is tuple:
-        return f"list of {_type_name(typing.get_args(tp)[0])}"
-    return getattr(tp, "__name__", str(tp))
-
-
-def _coerce(where: str, tp, value):
-    """Check ``value`` against annotation ``tp``; returns the canonical value or raises."""
-    origin = typing.get_origin(tp)
-    if origin is typing.Union:
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(where, a, value)
-            except ConfigError as e:
-                errors.append(e)
-        raise ConfigError(f"{where}: expected {_type_name(tp)}, got {type(value).__name__} {value!r}")
-    if origin is tuple:
-        (elem, _) = typing.get_args(tp)
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected {_type_name(tp)}, got {type(value).__name__} {value!r}")
-        return tuple(_coerce(f"{where}[{i}]", elem, v) for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected bool (true/false), got {type(value).__name__} {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer() and math.isfinite(value):
-                return int(value)
-            raise ConfigError(f"{where}: expected int, got {type(value).__name__} {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected float, got {type(value).__name__} {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected str, got {type(value).__name__} {value!r}")
-        return value
-    if tp is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{where}: expected a table, got {type(value).__name__} {value!r}")
-        return dict(value)
-    raise TypeError(f"unsupported config type {tp} at {where}")
+# Keys of earlier versions, and where they went: a config that still has one gets an error
+# that names the new key instead of "unknown key".
+MOVED = {
+    ("sac", "tube_starts"): "aids.tube_starts",
+    ("sac", "tube_starts_shrink"): "aids.tube_starts_shrink",
+    ("sac", "tube_starts_rates"): "aids.tube_starts_rates",
+    ("sac", "tube_starts_window"): "aids.tube_starts_window",
+    ("sac", "tube_features"): "aids.tube_features",
+    ("sac", "tube_lookahead"): "aids.tube_lookahead",
+    ("sac", "train_episode_length"): "aids.episode_length",
+    ("sac", "action_repeat"): "aids.action_repeat",
+}
 
 
-def _hints(cls) -> dict:
-    return typing.get_type_hints(cls)
+def _check_key(sec: str, key: str, value) -> None:
+    """The errors of keys that moved or changed meaning, before the generic type check."""
+    if (sec, key) in MOVED:
+        raise ConfigError(f"{sec}.{key} has moved to {MOVED[sec, key]} (the training aids have "
+                          f"their own table, [aids])")
+    if (sec, key) == ("tube", "options"):
+        raise ConfigError("tube.options is gone: give the synthesis settings as keys of [tube] "
+                          "itself, as in a spec file's [tube] table (e.g. width_weight = 1.0)")
+    if (sec, key) == ("run", "compile_cache") and not isinstance(value, bool):
+        raise ConfigError(f"run.compile_cache: true or false, got {value!r}; a config only switches "
+                          "the cache on or off: its folder is set by --compile-cache DIR or "
+                          "$JAX_COMPILATION_CACHE_DIR (default ~/.cache/stt-rl/xla)")
 
 
-def _build_section(name: str, values: dict, base=None):
-    cls = SECTIONS[name]
-    hints = _hints(cls)
-    valid = [f.name for f in dataclasses.fields(cls)]
-    kw = {}
+def _section(name: str, values: dict, base=None):
     for k, v in values.items():
-        if k not in hints:
-            raise ConfigError(
-                f"unknown key {name}.{k}; valid keys of [{name}]: {', '.join(valid)}"
-            )
-        kw[k] = _coerce(f"{name}.{k}", hints[k], v)
-    base = base if base is not None else cls()
-    return dataclasses.replace(base, **kw)
+        _check_key(name, k, v)
+    return build_section(SECTIONS[name], name, values, base)
 
 
 def from_dict(d: dict, *, base_dir: str | os.PathLike | None = None, base: Config | None = None) -> Config:
-    """Build a Config from a nested dict (a parsed TOML file); paths resolve against base_dir."""
+    """A Config from a nested dict `d` (a parsed TOML file) over `base` (default: the defaults);
+    paths resolve against `base_dir`."""
     base = base if base is not None else Config()
     sections = {}
     for sec, values in d.items():
@@ -317,7 +325,7 @@ def from_dict(d: dict, *, base_dir: str | os.PathLike | None = None, base: Confi
             for s, k in _PATH_KEYS:
                 if s == sec and values.get(k):
                     values[k] = _resolve(values[k], base_dir)
-        sections[sec] = _build_section(sec, values, getattr(base, sec))
+        sections[sec] = _section(sec, values, getattr(base, sec))
     return base.replace(**sections)
 
 
@@ -328,108 +336,56 @@ def _resolve(path, base_dir) -> str:
     return p if os.path.isabs(p) else os.path.normpath(os.path.join(os.fspath(base_dir), p))
 
 
-_OVERRIDE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\.([A-Za-z_][A-Za-z0-9_]*)((?:\.[A-Za-z0-9_]+)*)=(.*)$", re.S)
-
-
-def parse_override(text: str) -> tuple[str, str, tuple[str, ...], Any]:
-    """``"sac.hidden_sizes=[64,64]"`` -> ("sac", "hidden_sizes", (), (64, 64))."""
-    m = _OVERRIDE.match(text.strip())
-    if not m:
-        raise ConfigError(
-            f"bad override {text!r}: expected section.key=value, e.g. sac.num_envs=4096 or "
-            "sac.hidden_sizes=[256,256]"
-        )
-    sec, key, sub, raw = m.group(1), m.group(2), m.group(3), m.group(4).strip()
-    if raw == "":
-        raise ConfigError(f"bad override {text!r}: no value after '='")
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        if re.fullmatch(r"[A-Za-z0-9_./:\-+~]+", raw) and not raw[0] in "[{\"'":
-            value = raw  # a bare word: a string (a path, a name)
-        else:
-            raise ConfigError(f"bad override {text!r}: {raw!r} is not a TOML value") from None
-    subkeys = tuple(s for s in sub.split(".") if s)
-    return sec, key, subkeys, value
+def _takes_table(tp) -> bool:
+    return tp is dict or dict in typing.get_args(tp)
 
 
 def apply_overrides(cfg: Config, overrides) -> Config:
+    """`cfg` with the ``section.key=value`` strings of `overrides` applied in order
+    (``section.table.sub=value`` sets one entry of a table-valued key)."""
     for text in overrides:
         sec, key, subkeys, value = parse_override(text)
         if sec not in SECTIONS:
             raise ConfigError(f"unknown section {sec!r} in {text!r}; valid sections: {', '.join(SECTIONS)}")
         section = getattr(cfg, sec)
         if subkeys:
-            hints = _hints(SECTIONS[sec])
-            if key in hints and hints[key] is dict:
-                table = dict(getattr(section, key))
-                node = table
-                for s in subkeys[:-1]:
-                    node[s] = dict(node.get(s, {}))
-                    node = node[s]
-                node[subkeys[-1]] = value
-                value = table
-            else:
+            _check_key(sec, key, {})
+            hints = typing.get_type_hints(SECTIONS[sec])
+            if key not in hints or not _takes_table(hints[key]):
                 raise ConfigError(f"{sec}.{key} is not a table: {text!r} cannot set a sub-key")
-        cfg = cfg.replace(**{sec: _build_section(sec, {key: value}, section)})
+            current = getattr(section, key)
+            table = dict(current) if isinstance(current, dict) else {}
+            node = table
+            for s in subkeys[:-1]:
+                node[s] = dict(node.get(s, {}))
+                node = node[s]
+            node[subkeys[-1]] = value
+            value = table
+        cfg = cfg.replace(**{sec: _section(sec, {key: value}, section)})
     return cfg
 
 
 def load(path: str | os.PathLike | None = None, overrides=()) -> Config:
-    """Load a TOML config (or the defaults when ``path`` is None) and apply CLI overrides."""
+    """The config of the TOML file `path` (the defaults when None) with the CLI `overrides`
+    (``section.key=value`` strings) applied. Types only: ``stt_rl.task.load_config`` also checks
+    the rules between settings."""
     cfg = Config()
     if path is not None:
-        with open(path, "rb") as f:
-            try:
-                data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as e:
-                raise ConfigError(f"{path}: {e}") from None
-        cfg = from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)))
+        data = read_toml(path)
+        try:
+            cfg = from_dict(data, base_dir=os.path.dirname(os.path.abspath(path)))
+        except ConfigError as e:
+            raise ConfigError(f"{os.fspath(path)}: {e}") from None
+        cfg = cfg.replace(source=os.fspath(path))
     return apply_overrides(cfg, overrides)
 
 
 def to_dict(cfg: Config) -> dict:
-    out = {}
-    for sec in SECTIONS:
-        s = getattr(cfg, sec)
-        out[sec] = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
-    return out
-
-
-# --------------------------------------------------------------------------- writing TOML
-
-
-def _lit(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_lit(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_key(k)} = {_lit(x)}" for k, x in v.items()) + "}"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _lit(k)
+    """{section: {key: value}} of every field of `cfg`."""
+    return {sec: {f.name: getattr(getattr(cfg, sec), f.name) for f in dataclasses.fields(getattr(cfg, sec))}
+            for sec in SECTIONS}
 
 
 def dumps(cfg: Config) -> str:
     """TOML text that ``load`` reads back to the same Config (None values are left out)."""
-    lines = ["# resolved stt-rl config"]
-    for sec, values in to_dict(cfg).items():
-        lines.append(f"\n[{sec}]")
-        for k, v in values.items():
-            if v is None:
-                continue
-            lines.append(f"{k} = {_lit(v)}")
-    return "\n".join(lines) + "\n"
+    return dumps_tables(to_dict(cfg), "# resolved stt-rl config")

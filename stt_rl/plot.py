@@ -10,10 +10,13 @@ import os
 
 import numpy as np
 
+from envs.base import state_indices
+
 __all__ = ["learning_curves", "evaluation_figures"]
 
 
 def _plt():
+    """matplotlib.pyplot on the Agg backend (imported here: only runs that draw pay for it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,7 +30,8 @@ def _col(rows, k):
 
 
 def learning_curves(run_dir: str) -> str:
-    """Evaluation satisfaction and robustness, episode return and losses against env steps."""
+    """learning_curves.png in `run_dir`: evaluation satisfaction and robustness, episode return and
+    losses against env steps, from its metrics.csv; returns the path."""
     plt = _plt()
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
@@ -55,7 +59,10 @@ def learning_curves(run_dir: str) -> str:
 
 
 def evaluation_figures(run_dir, res, times, task, trainer, max_rollouts: int = 30):
-    """Tube variables against time with the tube band, and the input norm against its limit."""
+    """trajectories.png (the tube variables against time, in the tube band), trajectories_xy.png
+    (a 2-D ball tube) and inputs.png (the input against its limit) in `run_dir`, from the first
+    `max_rollouts` rollouts of the evaluation `res` at `times` of `task` (`trainer`: unused,
+    kept for callers); returns the paths."""
     plt = _plt()
     paths = []
     states = np.asarray(res["states"])[:max_rollouts]
@@ -66,10 +73,11 @@ def evaluation_figures(run_dir, res, times, task, trainer, max_rollouts: int = 3
     if tube is not None:
         lo_hi = tube.at_np(t)
         d = len(tube.variables)
+        cols = state_indices(tube.variables, names)
         fig, ax = plt.subplots(d, 1, figsize=(8, 2.4 * d), sharex=True, squeeze=False)
         for i, v in enumerate(tube.variables):
             a = ax[i, 0]
-            j = names.index(v)
+            j = cols[i]
             if tube.shape == "rect":
                 lo, hi = lo_hi[0][:, i], lo_hi[1][:, i]
             else:
@@ -92,7 +100,7 @@ def evaluation_figures(run_dir, res, times, task, trainer, max_rollouts: int = 3
             th = np.linspace(0, 2 * np.pi, 60)
             for k in range(0, len(t), max(1, len(t) // 40)):
                 a.plot(c[k, 0] + r[k] * np.cos(th), c[k, 1] + r[k] * np.sin(th), color="tab:blue", alpha=0.25, lw=0.7)
-            i0, i1 = names.index(tube.variables[0]), names.index(tube.variables[1])
+            i0, i1 = cols
             for k in range(states.shape[0]):
                 a.plot(states[k, :, i0], states[k, :, i1], color="tab:green" if sat[k] else "tab:red", lw=0.8)
             a.set(xlabel=tube.variables[0], ylabel=tube.variables[1], aspect="equal")

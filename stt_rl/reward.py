@@ -1,7 +1,7 @@
-"""Reward selection by config: the paper's tube reward, and the baselines of the comparison.
+"""The reward table: ``reward.kind`` -> a function that puts that reward on the env.
 
-- ``"tube"`` (default): the STT reward of the paper (eq. 6/7), computed by ``envs`` from the tube
-  (``envs.make(..., tube=tube, reward_gains=...)``). Here: only the keyword arguments.
+- ``"tube"`` (default): the STT reward of the paper (eq. 6/7), the signed distance to the tube
+  boundary (``envs.wrappers.TubeReward``, gains ``reward.gains``).
 - ``"funnel"``: Saxena, Gorantla and Jagtap (RA-L 2024): ``r = rho(x_t, t) - gamma_L(t)`` with an
   exponentially rising lower funnel ``gamma_L(t) = (-g0 - g_inf) exp(-l t) + g_inf``. ``rho(x, t)``
   is the spec's *instantaneous* robustness at time t: every temporal operator whose window covers t
@@ -11,54 +11,68 @@
 - ``"sparse"``: 0 at every step but the last, where it is the spec's robustness over the episode
   (the env keeps the episode's states in ``info["history"]``).
 
-The monitor (stt_rl.stl.robustness in evaluate) judges every kind; none of these judge themselves.
+Every entry of ``REWARDS`` takes ``(env, reward_cfg, *, spec, tube, until, at, evaluate)`` and
+returns the env with its reward; ``wrap`` looks the kind up and adds ``reward.scale`` and
+``reward.floor`` (one ``Scaled`` wrapper). The wrapped env is the physical one (under the time
+feature and the horizon), so the reward reads the state and ``info["step"]``.
+
+The monitor (``stt_rl.stl.robustness`` in the evaluator) judges every kind; none of these judge
+themselves.
 """
 from __future__ import annotations
 
-import math
-
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs.base import state_indices
+from envs.wrappers import TubeReward, Wrapper
+from stt_rl import stl
 from stt_rl.stl.formula import (
     Abs, Always, And, Ball, Box, Eventually, FalseF, Implies, InRegion, Linear, Not, Or, Release,
     TrueF, Until, nnf,
 )
 
-__all__ = ["KINDS", "env_overrides", "wrap", "instant_robustness", "FunnelReward", "SparseRobustness",
-           "gamma_lower"]
+__all__ = ["KINDS", "REWARDS", "wrap", "instant_robustness", "FunnelReward", "SparseRobustness",
+           "Scaled", "gamma_lower"]
 
-KINDS = ("tube", "funnel", "sparse")
 _BIG = 1e6
 
 
-def env_overrides(reward_cfg, tube) -> dict:
-    """Keyword arguments of ``envs.make`` for the chosen reward."""
-    if reward_cfg.kind not in KINDS:
-        raise ValueError(f"reward.kind={reward_cfg.kind!r}; choose one of {KINDS}")
-    if reward_cfg.kind != "tube":
-        return {}
-    kw = {"tube": tube}
-    if reward_cfg.gains:
-        g = tuple(reward_cfg.gains)
-        kw["reward_gains"] = g[0] if len(g) == 1 else g
-    return kw
+def tube_reward(env, rc, *, spec=None, tube, until="paper", at="next", evaluate="table"):
+    """The paper's tube reward on `env`: ``TubeReward(tube, gains, at, evaluate)``, with the
+    gains of `rc` (a RewardConfig; empty: 1). `spec` and `until` are not used."""
+    g = tuple(rc.gains) if rc.gains else (1.0,)
+    return TubeReward(env, tube, g[0] if len(g) == 1 else g, at, evaluate)
 
 
-def wrap(env, reward_cfg, spec, until: str = "paper"):
-    """Wrap a (non-auto-resetting) env with the baseline reward, if the config asks for one."""
-    if reward_cfg.kind == "funnel":
-        env = FunnelReward(env, spec, reward_cfg.funnel_gamma0, reward_cfg.funnel_gamma_inf,
-                           reward_cfg.funnel_rate)
-    elif reward_cfg.kind == "sparse":
-        env = SparseRobustness(env, spec, until)
-    if reward_cfg.scale != 1.0 or reward_cfg.floor is not None:
-        env = Scaled(env, reward_cfg.scale, reward_cfg.floor)
+def funnel_reward(env, rc, *, spec, tube=None, until="paper", at="next", evaluate="table"):
+    """The funnel reward of `spec` with the funnel parameters of `rc`; the tube is not used."""
+    return FunnelReward(env, spec, rc.funnel_gamma0, rc.funnel_gamma_inf, rc.funnel_rate)
+
+
+def sparse_reward(env, rc, *, spec, tube=None, until="paper", at="next", evaluate="table"):
+    """The spec's robustness (semantics `until`) at the episode's last step; the tube is not used."""
+    return SparseRobustness(env, spec, until)
+
+
+REWARDS = {"tube": tube_reward, "funnel": funnel_reward, "sparse": sparse_reward}
+KINDS = tuple(REWARDS)
+
+
+def wrap(env, rc, *, spec, tube, until: str = "paper", at: str = "next", evaluate: str = "table"):
+    """`env` with the reward ``rc.kind`` (`rc`: a RewardConfig) from ``REWARDS``, then
+    ``rc.scale`` and ``rc.floor``. `spec`, `tube`: the run's; `until`: the monitor's until
+    semantics (sparse); `at`, `evaluate`: the tube reward's ``TubeReward`` options."""
+    if rc.kind not in REWARDS:
+        raise ValueError(f"reward.kind={rc.kind!r}; choose one of {KINDS}")
+    env = REWARDS[rc.kind](env, rc, spec=spec, tube=tube, until=until, at=at, evaluate=evaluate)
+    if rc.scale != 1.0 or rc.floor is not None:
+        env = Scaled(env, rc.scale, rc.floor)
     return env
 
 
 def gamma_lower(t, gamma0: float, gamma_inf: float, rate: float):
+    """The funnel's lower bound at time t (s): (-gamma0 - gamma_inf) exp(-rate t) + gamma_inf."""
     return (-gamma0 - gamma_inf) * jnp.exp(-rate * t) + gamma_inf
 
 
@@ -85,7 +99,8 @@ def _atom(f, x, index):
 
 
 def instant_robustness(formula, x, t, variables):
-    """rho(x, t): the spec's robustness at one state and time, temporal windows taken as gates."""
+    """rho(x, t): the robustness of `formula` at the states x [..., len(variables)] (in the order
+    of `variables`) and time t (s), its temporal windows taken as gates."""
     index = {v: i for i, v in enumerate(variables)}
     big = jnp.full(jnp.shape(x)[:-1], _BIG)
 
@@ -112,29 +127,17 @@ def instant_robustness(formula, x, t, variables):
     return ev(nnf(formula), 0.0)
 
 
-try:
-    from envs.wrappers import Wrapper as _Wrapper
-except Exception:  # envs not importable: the brax wrapper does the same forwarding
-    from brax.envs.base import Wrapper as _Wrapper
-
-
-def _signal_index(env, spec):
-    names = tuple(env.state_names)
-    missing = [v for v in spec.variables if v not in names]
-    if missing:
-        raise ValueError(f"spec variables {missing} are not in the env's state {names}")
-    return np.asarray([names.index(v) for v in spec.variables])
-
-
 def _time(env, state):
     return state.info["step"].astype(jnp.float32) * np.float32(env.dt)
 
 
-class FunnelReward(_Wrapper):
+class FunnelReward(Wrapper):
+    """r = min(rho(x, t), rho_max) - gamma_L(t), rho the spec's instant robustness (module doc)."""
+
     def __init__(self, env, spec, gamma0, gamma_inf, rate):
         super().__init__(env)
         self.spec = spec
-        self.idx = _signal_index(env, spec)
+        self.idx = state_indices(spec.variables, env.state_names)
         self.g0, self.ginf, self.rate = float(gamma0), float(gamma_inf), float(rate)
         self.rho_max = max(self.g0, self.ginf, 1e-3)
 
@@ -152,12 +155,14 @@ class FunnelReward(_Wrapper):
         return s.replace(reward=self._reward(s).astype(jnp.float32))
 
 
-class SparseRobustness(_Wrapper):
+class SparseRobustness(Wrapper):
+    """r = the spec's robustness over the episode at its last step (the horizon), 0 before."""
+
     def __init__(self, env, spec, until="paper"):
         super().__init__(env)
         self.spec = spec
         self.until = until
-        self.idx = _signal_index(env, spec)
+        self.idx = state_indices(spec.variables, env.state_names)
         self.T = int(getattr(env, "num_steps", round(env.horizon / env.dt)))
 
     def reset(self, rng):
@@ -166,8 +171,6 @@ class SparseRobustness(_Wrapper):
         return s.replace(info={**s.info, "history": h})
 
     def step(self, state, action):
-        from stt_rl import stl
-
         s = self.env.step(state, action)
         k = jnp.clip(s.info["step"], 0, self.T)
         h = state.info["history"].at[k].set(s.obs[..., self.idx])
@@ -179,7 +182,7 @@ class SparseRobustness(_Wrapper):
                          info={**s.info, "history": h})
 
 
-class Scaled(_Wrapper):
+class Scaled(Wrapper):
     """r = max(scale * r, floor) (floor None: no bound). The floor saturates the signed distance far
     outside the tube, so the critic's targets stay bounded (a runaway cart or a spinning pendulum
     no longer dominates them)."""

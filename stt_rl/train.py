@@ -3,11 +3,14 @@
     python -m stt_rl.train experiments/quickstart.toml sac.num_envs=256 run.seed=3
     python -m stt_rl.train --resume runs/quickstart           # continue from the last checkpoint
 
-Synthesizes (or loads) the tube, builds the environment with the chosen reward, and trains in
-jitted chunks of ``run.log_every`` transitions (default ``run.eval_every``). The run directory gets
-the resolved ``config.toml``, ``tube.json``, ``metrics.csv``, TensorBoard events (``tb/``), orbax
-checkpoints (``checkpoints/``: the last ``run.keep_checkpoints`` and the best), and at the end
-``eval.json``/``eval.md``/``eval.npz`` and figures from a final evaluation of the best checkpoint.
+The run is assembled by ``stt_rl.task`` (spec, tube, env stack with reward and training aids,
+trainer, evaluator); this module runs it: jitted chunks of ``run.log_every`` env steps (default
+``run.eval_every``), evaluations, checkpoints and the metrics files. The run directory gets the
+resolved ``config.toml``, ``tube.json`` with ``run.json`` (what the tube was made for),
+``metrics.csv``, TensorBoard events (``tb/``), orbax checkpoints (``checkpoints/``: the last
+``run.keep_checkpoints`` and the best), and at the end ``eval.json``/``eval.md``/``eval.npz`` and
+figures from a final evaluation of the best checkpoint. A fresh run refuses a directory that
+already holds a run.
 
 Resuming restores everything (parameters, optimizer states, buffer, env states, rng keys,
 counters) and truncates ``metrics.csv`` to the checkpoint, so the rows that follow are the same
@@ -17,26 +20,27 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
-import json
 import math
 import os
 import sys
 import time
-import tomllib
-import types
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, NamedTuple
 
 T_START = time.time()
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from stt_rl import checkpoint as ckpt
 from stt_rl import config as config_mod
+from stt_rl import plot
+from stt_rl import task as task_mod
+from stt_rl.evaluate import evaluate_run
+from stt_rl.evaluator import summarize
+from stt_rl.stl import SpecError
+from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
-__all__ = ["Task", "build_task", "build_trainer", "load_spec", "train", "main", "METRIC_COLUMNS"]
+__all__ = ["train", "main", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS"]
 
 METRIC_COLUMNS = (
     "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min",
@@ -48,142 +52,6 @@ WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")
 # seeds.csv (sac.num_seeds > 1): one row per seed and evaluation
 SEED_COLUMNS = ("env_steps", "wall_time_s", "seed", "eval_satisfaction", "eval_robustness_mean",
                 "eval_robustness_min")
-
-
-class Task(NamedTuple):
-    """The spec, its tube, the evaluation env (starts in the initial set) and the training env
-    (the same, or with ``sac.tube_starts`` its starts spread along the tube)."""
-
-    spec: Any
-    tube: Any
-    env: Any
-    train_env: Any = None
-
-
-def load_spec(path: str):
-    """A Spec from a spec TOML (stt_rl.stl.load_spec when present, else a local reader)."""
-    from stt_rl import stl
-
-    if hasattr(stl, "load_spec"):
-        return stl.load_spec(path)
-    # Local fallback with the Spec fields of docs/INTERNALS.md.
-    with open(path, "rb") as f:
-        d = tomllib.load(f)["spec"]
-    regions = {}
-    for name, r in d.get("regions", {}).items():
-        if "center" in r:
-            regions[name] = stl.Ball(tuple((k, float(v)) for k, v in r["center"].items()), float(r["radius"]))
-        else:
-            regions[name] = stl.Box(tuple((k, float(v[0]), float(v[1])) for k, v in r.items()))
-    variables = tuple(d["variables"])
-    formula = stl.parse(d["formula"], variables=variables, regions=regions)
-    initial = {k: (float(v[0]), float(v[1])) for k, v in d.get("initial", {}).items()}
-    return types.SimpleNamespace(variables=variables, horizon=float(d.get("horizon", formula.horizon)),
-                                 formula=formula, regions=regions, initial=initial,
-                                 text=d["formula"], source=str(path))
-
-
-def spec_of(cfg):
-    """The run's Spec: inline ([spec] formula, variables, ...) or from spec.path."""
-    from stt_rl import stl
-
-    if cfg.spec.formula:
-        if cfg.spec.path:
-            raise config_mod.ConfigError("give either spec.path or an inline spec.formula, not both")
-        d = {"variables": list(cfg.spec.variables), "horizon": cfg.spec.horizon,
-             "formula": cfg.spec.formula, "regions": cfg.spec.regions, "initial": cfg.spec.initial}
-        return stl.spec_from_dict({k: v for k, v in d.items() if v is not None}, text=cfg.spec.formula)
-    if not cfg.spec.path:
-        raise config_mod.ConfigError("the config needs a spec: spec.path (a spec TOML) or spec.formula")
-    if not os.path.isfile(cfg.spec.path):
-        raise config_mod.ConfigError(f"spec.path: no such file: {cfg.spec.path}")
-    return load_spec(cfg.spec.path)
-
-
-def _tube(cfg, spec, run_dir):
-    from stt_rl import tubes
-
-    saved = os.path.join(run_dir, "tube.json") if run_dir else None
-    if saved and os.path.exists(saved):
-        return tubes.load(saved)  # resume/evaluate: exactly the tube the run trained on
-    if cfg.tube.path:
-        if not os.path.isfile(cfg.tube.path):
-            raise config_mod.ConfigError(f"tube.path: no such file: {cfg.tube.path}")
-        tube = tubes.load(cfg.tube.path)
-    else:
-        import envs
-
-        kw = dict(cfg.tube.options)
-        if "dt" not in kw:  # the tube's guarantee holds at the env's sampling period
-            env_kw = {k: v for k, v in cfg.env.overrides.items() if k in ("dt",)}
-            kw["dt"] = float(cfg.env.dt if cfg.env.dt is not None else envs.config(cfg.env.name, **env_kw).dt)
-        for k in ("basis", "degree"):
-            v = getattr(cfg.tube, k)
-            if v is not None:
-                kw[k] = v
-        t0 = time.time()
-        tube = tubes.synthesize(spec, shape=cfg.tube.shape, **kw)
-        print(f"tube: synthesized {tube!r} in {time.time() - t0:.1f} s", file=sys.stderr)
-    if saved:
-        tube.save(saved)
-    return tube
-
-
-def build_task(cfg, run_dir: str | None = None) -> Task:
-    """Spec, tube and the training/evaluation env (no auto-reset: the trainer resets)."""
-    import envs
-    from stt_rl import reward
-
-    spec = spec_of(cfg)
-    tube = _tube(cfg, spec, run_dir)
-    kw = dict(auto_reset=False, time_feature=True, horizon=float(spec.horizon))
-    if spec.initial:
-        kw["initial"] = {k: tuple(v) for k, v in spec.initial.items()}
-    if cfg.env.dt is not None:
-        kw["dt"] = cfg.env.dt
-    kw.update(reward.env_overrides(cfg.reward, tube))
-    kw.update(cfg.env.overrides)
-    env = reward.wrap(envs.make(cfg.env.name, backend=cfg.env.backend, **kw), cfg.reward, spec,
-                      cfg.spec.until)
-    train_env = env
-    for key in ("tube_starts_rates", "tube_starts_window"):
-        if getattr(cfg.sac, key) and not cfg.sac.tube_starts > 0:
-            raise config_mod.ConfigError(f"sac.{key} needs sac.tube_starts > 0 (it shapes the tube starts)")
-    if cfg.sac.tube_starts > 0:
-        if cfg.reward.kind == "sparse":
-            raise config_mod.ConfigError(
-                "sac.tube_starts needs a history-free reward: reward.kind = 'sparse' scores the whole "
-                "episode from t = 0")
-        try:
-            starts = envs.make(cfg.env.name, backend=cfg.env.backend, tube_starts=cfg.sac.tube_starts,
-                               tube_starts_shrink=cfg.sac.tube_starts_shrink,
-                               tube_starts_rates=cfg.sac.tube_starts_rates,
-                               tube_starts_window=cfg.sac.tube_starts_window, start_tube=tube, **kw)
-        except ValueError as e:
-            raise config_mod.ConfigError(f"sac.tube_starts: {e}") from None
-        train_env = reward.wrap(starts, cfg.reward, spec, cfg.spec.until)
-    if cfg.sac.train_episode_length:
-        from envs.wrappers import TrainingEpisodeLimit
-        L = cfg.sac.train_episode_length
-        if not L > 0:
-            raise config_mod.ConfigError(f"sac.train_episode_length must be > 0 seconds (0: off), got {L}")
-        if cfg.reward.kind == "sparse":
-            raise config_mod.ConfigError(
-                "sac.train_episode_length needs a history-free reward: reward.kind = 'sparse' pays only "
-                "at the horizon, which a shortened episode does not reach")
-        train_env = TrainingEpisodeLimit(train_env, max(1, int(round(L / float(env.dt)))))
-    return Task(spec, tube, env, train_env)
-
-
-def build_trainer(cfg, env, tube=None):
-    from stt_rl import sac
-
-    try:
-        return sac.make_train(cfg, env, tube=tube)
-    except ValueError as e:
-        if "sac." in str(e):
-            raise config_mod.ConfigError(str(e)) from None
-        raise
 
 
 # --------------------------------------------------------------------------- metrics file
@@ -228,42 +96,53 @@ def _eval_key(seed: int, env_steps: int):
 
 
 def _import_tensorboard():
+    # Lazy, in a thread (see train): tensorboardX's import costs 0.2-1.3 s of the start-up.
     from tensorboardX import SummaryWriter
     return SummaryWriter
 
 
 def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None) -> dict:
-    from stt_rl import checkpoint as ckpt
-    from stt_rl.evaluate import make_evaluator, summarize
-
+    """Train the run of `cfg` (a Config) in `run_dir`: a fresh run (refused if the directory
+    already holds one) or, with `resume`, the continuation of the run there from its last
+    checkpoint. `t_start`: the clock's zero (default: this module's import). Returns env_steps,
+    reached_satisfaction and wall_time_s."""
     t_start = T_START if t_start is None else t_start
-    os.makedirs(run_dir, exist_ok=True)
-    cfg_path = os.path.join(run_dir, "config.toml")
+    if not resume:
+        task_mod.fresh_run_dir(run_dir)
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+    except OSError as e:
+        raise config_mod.ConfigError(f"run.out_dir: cannot create {run_dir}: {e.strerror}") from None
+    if not os.access(run_dir, os.W_OK):
+        raise config_mod.ConfigError(f"run.out_dir: {run_dir} is not writable")
     lead = jax.process_index() == 0  # multi-host: one process writes the files, all checkpoint
-    if not resume and lead:
-        with open(cfg_path, "w") as f:
-            f.write(config_mod.dumps(cfg))
     # TensorBoard's import (~0.2-1.3 s) runs in a thread, under the tube synthesis and the XLA
     # compilations (which release the GIL); the writer is first needed after the first chunk.
     tb_pool = tb_import = None
     if cfg.run.tensorboard and lead:
         tb_pool = ThreadPoolExecutor(1, thread_name_prefix="stt-rl-tensorboard")
         tb_import = tb_pool.submit(_import_tensorboard)
-    task = build_task(cfg, run_dir)
-    trainer = build_trainer(cfg, task.train_env, task.tube)
-    N = cfg.sac.num_envs
+    # A fresh run writes its files once the run is built: a start that fails leaves the
+    # directory as it was, free for the corrected config.
+    task = task_mod.build_task(cfg, run_dir if resume else None)
+    trainer = task_mod.build_trainer(cfg, task.train_env)
+    evaluate, _ = task_mod.build_evaluator(cfg, task, trainer)
+    if not resume and lead:
+        with open(os.path.join(run_dir, "config.toml"), "w") as f:
+            f.write(config_mod.dumps(cfg))
+        task_mod.save_run_tube(run_dir, task.tube, task_mod.run_record(cfg, task.spec, task.env.dt))
     per_chunk = trainer.env_steps_per_chunk
     eval_every_chunks = max(1, math.ceil(cfg.run.eval_every / per_chunk))
     total_chunks = max(1, math.ceil(cfg.run.total_steps / per_chunk))
-    evaluate, _ = make_evaluator(task.env, trainer.policy, task.spec, task.tube,
-                                 episodes=cfg.run.eval_episodes, until=cfg.spec.until,
-                                 action_repeat=trainer.action_repeat)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     metrics_path = os.path.join(run_dir, "metrics.csv")
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
 
     wall_offset = 0.0
     if resume:
+        if mgr.latest_step() is None:
+            mgr.close()
+            raise config_mod.ConfigError(f"--resume {run_dir}: no checkpoint to resume from")
         state, step = mgr.restore(trainer, which="last")
         meta = mgr.meta(step)
         chunk = int(meta["chunk"])
@@ -370,35 +249,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall()}
 
 
-def use_compile_cache(setting: str) -> str | None:
-    """Point JAX's persistent compilation cache at ``run.compile_cache`` ("auto", a directory, or
-    "" for off); returns the directory in use. Functions that compile in over 0.2 s are stored
-    there, keyed by their program, shapes, flags and jax version."""
-    from jax.experimental.compilation_cache import compilation_cache as cc
-
-    if setting == "":
-        jax.config.update("jax_enable_compilation_cache", False)
-        cc.reset_cache()
-        return None
-    if setting == "auto":
-        path = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.join("~", ".cache", "stt-rl", "xla")
-    else:
-        path = setting
-    path = os.path.abspath(os.path.expanduser(path))
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as e:
-        raise config_mod.ConfigError(f"run.compile_cache: cannot create {path}: {e.strerror}") from None
-    if not os.access(path, os.W_OK):
-        raise config_mod.ConfigError(f"run.compile_cache: {path} is not writable")
-    jax.config.update("jax_enable_compilation_cache", True)
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-    cc.reset_cache()  # JAX decides once per process whether to use the cache: decide again
-    return path
-
-
 def main(argv=None) -> int:
+    """The train CLI on `argv` (default sys.argv[1:]); exit code 0, or 2 on a user error."""
     p = argparse.ArgumentParser(
         prog="python -m stt_rl.train",
         description="Train a time-aware SAC policy for an STL spec (see stt_rl/config.py for keys).",
@@ -407,36 +259,36 @@ def main(argv=None) -> int:
     p.add_argument("overrides", nargs="*", help="section.key=value overrides, e.g. sac.num_envs=4096")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation and figures")
+    p.add_argument("--compile-cache", metavar="DIR", default=None,
+                   help="JAX's compilation cache folder (default: $JAX_COMPILATION_CACHE_DIR, else "
+                        "~/.cache/stt-rl/xla); run.compile_cache only switches it on or off")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first (multi-host: run the same command on "
                         "every host; on SLURM/Open MPI/TPU the cluster is auto-detected)")
     p.add_argument("--coordinator", default=None, help="with --distributed: host:port of process 0")
     p.add_argument("--num-processes", type=int, default=None, help="with --distributed")
     p.add_argument("--process-id", type=int, default=None, help="with --distributed")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)  # options may stand between the overrides
+    if a.resume and (a.config or a.overrides):
+        p.error("--resume takes no config or overrides: the run's config.toml is used")
+    if not a.resume and not a.config:
+        p.error("a CONFIG file (or --resume RUN_DIR) is required")
     if a.distributed:
         jax.distributed.initialize(coordinator_address=a.coordinator, num_processes=a.num_processes,
                                    process_id=a.process_id)
-    from stt_rl.stl.errors import SpecError
-    from stt_rl.tubes.tube import TubeInfeasibleError, TubeTimeoutError
-
     try:
         if a.resume:
-            extra = ([a.config] if a.config else []) + a.overrides
-            if extra:
-                p.error("--resume takes no config or overrides: the run's config.toml is used")
             run_dir = a.resume
-            cfg = config_mod.load(os.path.join(run_dir, "config.toml"))
+            if not os.path.isfile(os.path.join(run_dir, "config.toml")):
+                raise config_mod.ConfigError(f"--resume {run_dir}: not a run directory (no config.toml)")
+            cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
         else:
-            if not a.config:
-                p.error("a CONFIG file (or --resume RUN_DIR) is required")
-            cfg = config_mod.load(a.config, a.overrides)
+            cfg = task_mod.load_config(a.config, a.overrides)
             run_dir = cfg.run.out_dir
-            ck = os.path.join(run_dir, "checkpoints")
-            if os.path.isdir(ck) and os.listdir(ck):
-                p.error(f"{run_dir} already holds a run: resume it with --resume {run_dir}, or set run.out_dir")
-        use_compile_cache(cfg.run.compile_cache)
+        task_mod.use_compile_cache(cfg.run.compile_cache, a.compile_cache)
         result = train(cfg, run_dir, resume=bool(a.resume))
+        if not a.no_eval and jax.process_index() == 0:
+            s = evaluate_run(run_dir, figures=cfg.run.figures)
     except config_mod.ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
         return 2
@@ -447,10 +299,7 @@ def main(argv=None) -> int:
         print(f"tube error: {e}", file=sys.stderr)
         return 2
     if not a.no_eval and jax.process_index() == 0:
-        from stt_rl.evaluate import evaluate_run
-        s = evaluate_run(run_dir, figures=cfg.run.figures)
         try:
-            from stt_rl import plot
             if cfg.run.figures:
                 plot.learning_curves(run_dir)
         except Exception as e:

@@ -18,13 +18,12 @@ sys.path.insert(0, ROOT)
 
 @pytest.fixture(scope="module")
 def task():
-    from stt_rl import config as config_mod
-    from stt_rl.sac.trainer import make_features
-    from stt_rl.train import build_task
+    from stt_rl import task as task_mod
+    from stt_rl.sac import make_features
 
-    cfg = config_mod.load(os.path.join(ROOT, "experiments", "quickstart.toml"))
-    t = build_task(cfg)
-    return cfg, t, make_features(cfg.sac, t.env.observation_size, t.tube, t.env)
+    cfg = task_mod.load_config(os.path.join(ROOT, "experiments", "quickstart.toml"))
+    t = task_mod.build_task(cfg)
+    return cfg, t, make_features(cfg.sac, len(t.env.state_names))
 
 
 def test_gym_wrapper_is_a_gymnasium_env(task):

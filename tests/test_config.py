@@ -23,11 +23,13 @@ def test_defaults_and_overrides():
 
 def test_round_trip_through_toml(tmp_path):
     cfg = C.load(None, ["sac.hidden_sizes=[8]", "spec.formula='G[0,1] x >= 0'", "spec.variables=['x']",
-                        "spec.horizon=1.0", "tube.options.degree=4"])
+                        "spec.horizon=1.0", "tube.degree=4", "tube.eta.x=0.2", "tube.target_width=1.5",
+                        "aids.tube_lookahead=[0.1]", "aids.episode_length=1.0", "run.compile_cache=false"])
+    assert cfg.tube.degree == 4 and cfg.tube.eta == {"x": 0.2} and cfg.tube.target_width == 1.5
     text = C.dumps(cfg)
     p = tmp_path / "c.toml"
     p.write_text(text)
-    assert C.load(p) == cfg
+    assert C.load(p) == cfg and C.load(p).source == str(p)
 
 
 def test_paths_relative_to_config_file(tmp_path):
@@ -53,7 +55,7 @@ def test_unknown_key_lists_valid_ones(tmp_path):
 def test_unknown_section_lists_valid_ones(tmp_path):
     p = tmp_path / "c.toml"
     p.write_text("[trainer]\nx = 1\n")
-    with pytest.raises(C.ConfigError, match="unknown section \\[trainer\\].*env, spec, tube, reward, sac, run"):
+    with pytest.raises(C.ConfigError, match="unknown section \\[trainer\\].*env, spec, tube, reward, sac, aids, run"):
         C.load(p)
     with pytest.raises(C.ConfigError, match="valid sections"):
         C.load(None, ["trainer.x=1"])
@@ -96,3 +98,68 @@ def test_subkey_of_non_table_is_an_error():
 def test_quickstart_config_loads():
     cfg = C.load("experiments/quickstart.toml")
     assert cfg.spec.formula and cfg.run.total_steps > 0 and cfg.tube.shape == "ball"
+    assert cfg.tube.width_weight == 1.0 and cfg.tube.target_width == 1.5
+
+
+@pytest.mark.parametrize("old, new", sorted(C.MOVED.items()))
+def test_moved_keys_name_their_new_place(old, new, tmp_path):
+    key = f"{old[0]}.{old[1]}"
+    with pytest.raises(C.ConfigError, match=f"{key} has moved to {new}"):
+        C.load(None, [f"{key}=1"])
+    p = tmp_path / "old.toml"
+    p.write_text(f"[{old[0]}]\n{old[1]} = 1\n")
+    with pytest.raises(C.ConfigError, match=f"{p}: {key} has moved to {new}"):
+        C.load(p)
+
+
+def test_tube_options_is_an_error_naming_the_flat_form(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[tube]\nshape = 'ball'\noptions = { width_weight = 1.0 }\n")
+    for args in ((p,), (None, ["tube.options.width_weight=1.0"]), (None, ["tube.options={}"])):
+        with pytest.raises(C.ConfigError, match="tube.options is gone: give the synthesis settings as keys of \\[tube\\]"):
+            C.load(*args)
+
+
+def test_tube_keys_are_the_synthesis_settings():
+    """[tube] takes exactly the spec file's [tube] keys (SynthesisSettings' fields) and path."""
+    import dataclasses
+
+    from stt_rl.tubes import SynthesisSettings
+
+    assert {f.name for f in dataclasses.fields(C.TubeConfig)} - {"path"} == \
+        {f.name for f in dataclasses.fields(SynthesisSettings)}
+
+
+@pytest.mark.parametrize("value", ['"/tmp/cache"', '"auto"', '""', "1"])
+def test_compile_cache_is_only_on_or_off(value, tmp_path):
+    with pytest.raises(C.ConfigError, match="run.compile_cache: true or false.*--compile-cache DIR"):
+        C.load(None, [f"run.compile_cache={value}"])
+    p = tmp_path / "c.toml"
+    p.write_text(f"[run]\ncompile_cache = {value}\n")
+    with pytest.raises(C.ConfigError, match="only switches the cache on or off"):
+        C.load(p)
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\xff\xfe[sac]\n", "not a UTF-8 text file"),
+    (b"[sac\n", "Expected ']'"),
+])
+def test_unreadable_config_is_a_one_line_error(tmp_path, content, message):
+    p = tmp_path / "c.toml"
+    p.write_bytes(content)
+    with pytest.raises(C.ConfigError, match=message):
+        C.load(p)
+    with pytest.raises(C.ConfigError, match="cannot read the config"):
+        C.load(tmp_path / "missing.toml")
+    with pytest.raises(C.ConfigError, match="cannot read the config"):
+        C.load(tmp_path)
+
+
+def test_every_committed_config_loads():
+    import glob
+
+    paths = glob.glob("experiments/*.toml") + glob.glob("experiments/baselines/*.toml") + \
+        glob.glob("experiments/results/*/config.toml")
+    assert len(paths) >= 17
+    for p in paths:
+        C.load(p)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import envs
+from envs import aids as A
 from envs import wrappers as W
 
 
@@ -100,7 +101,7 @@ def test_ball_tube_reward():
     assert np.isclose(float(s.reward), want, rtol=1e-5)
     with pytest.raises(ValueError, match="scalar"):
         envs.make("turtlebot", tube=tube, reward_gains=(1.0, 2.0))
-    with pytest.raises(ValueError, match="not state variables"):
+    with pytest.raises(ValueError, match="are not in the state"):
         envs.make("turtlebot", tube=BallTube(("x", "q"), (0, 0), (0, 0), 1.0))
 
 
@@ -240,7 +241,7 @@ def test_overrides_and_errors():
 @pytest.mark.parametrize("k", [1, 3, 4])
 def test_action_repeat_is_k_held_steps_with_summed_reward(cartpole_env, k):
     env, _ = cartpole_env  # 1000 steps of 0.02 s; tube reward on
-    rep = W.ActionRepeat(env, k)
+    rep = A.ActionRepeat(env, k)
     assert rep.action_repeat == k and rep.dt == env.dt  # attributes still reach through
     s0 = env.reset(jax.random.PRNGKey(3))
     a = jnp.array([0.37])
@@ -256,7 +257,7 @@ def test_action_repeat_is_k_held_steps_with_summed_reward(cartpole_env, k):
 
 def test_action_repeat_stops_at_the_end_of_the_episode():
     env = envs.make("spacecraft", horizon=1.0, auto_reset=False)  # 10 steps
-    rep = W.ActionRepeat(env, 4)
+    rep = A.ActionRepeat(env, 4)
     s = env.reset(jax.random.PRNGKey(0))
     a = jnp.array([0.1, -0.2, 0.3])
     step = jax.jit(rep.step)
@@ -277,12 +278,12 @@ def test_action_repeat_stops_at_the_end_of_the_episode():
 def test_action_repeat_rejects_bad_values(cartpole_env):
     for bad in (0, -1, 2.5):
         with pytest.raises(ValueError, match="action repeat"):
-            W.ActionRepeat(cartpole_env[0], bad)
+            A.ActionRepeat(cartpole_env[0], bad)
 
 
 def test_training_episode_limit_truncates_by_episode_age():
     env = envs.make("spacecraft", horizon=1.0, auto_reset=False)  # 10 steps
-    lim = W.TrainingEpisodeLimit(env, 4)
+    lim = A.TrainingEpisodeLimit(env, 4)
     s = lim.reset(jax.random.PRNGKey(0))
     a = jnp.zeros(3)
     step = jax.jit(lim.step)
@@ -296,4 +297,4 @@ def test_training_episode_limit_truncates_by_episode_age():
     late = step(step(late, a), a)
     assert int(late.info["step"]) == 10 and float(late.done) == 1.0 and float(late.info["truncation"]) == 1.0
     with pytest.raises(ValueError, match="episode limit"):
-        W.TrainingEpisodeLimit(env, 0)
+        A.TrainingEpisodeLimit(env, 0)

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs.aids import ActionRepeat
 from stt_rl.config import SACConfig
-from stt_rl.evaluate import rollout
+from stt_rl.evaluator import rollout
 from stt_rl.sac import buffer as rb
 from stt_rl.sac import make_train, squashed_sample
 from stt_rl.sac.toy import BandTracking
@@ -180,9 +181,7 @@ def test_soft_target_bootstraps_unless_terminal(trained):
 
 
 def test_action_repeat_holds_actions_and_counts_env_steps(env):
-    import dataclasses
-    cfg = dataclasses.replace(CFG, action_repeat=3)
-    tr = make_train(cfg, env, chunk_iterations=5)
+    tr = make_train(CFG, ActionRepeat(env, 3), chunk_iterations=5)  # the trainer reads env.action_repeat
     assert tr.action_repeat == 3 and tr.env_steps_per_chunk == 3 * tr.transitions_per_chunk
     state = tr.init(jax.random.PRNGKey(0))
     state, _ = tr.train_chunk(state)
@@ -194,5 +193,39 @@ def test_action_repeat_holds_actions_and_counts_env_steps(env):
     held = a[:, [0, 0, 0, 3, 3, 3, 6, 6, 6, 9]]
     np.testing.assert_array_equal(a, held)
     assert not np.allclose(a[:, 0], a[:, 3])  # the policy did act again at step 3
-    with pytest.raises(ValueError, match="sac.action_repeat"):
-        make_train(dataclasses.replace(CFG, action_repeat=0), env, chunk_iterations=2)
+    assert make_train(CFG, env, chunk_iterations=2).action_repeat == 1
+
+
+def test_sac_update_matches_the_losses_by_hand(env, trained):
+    """One sac_update: the critic, actor and temperature losses it reports are those of
+    stt_rl.sac.losses on the same batch, and the targets move by tau towards the new critics."""
+    import optax
+
+    from stt_rl.sac import Batch, Learner, SACParams, losses, sac_update
+
+    tr, state, _ = trained
+    first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
+    p = SACParams(first(state.actor_params), first(state.critic_params), first(state.target_critic_params),
+                  state.log_alpha[0], first(state.actor_opt), first(state.critic_opt), first(state.alpha_opt))
+    k = jax.random.split(jax.random.PRNGKey(5), 5)
+    B = 32
+    batch = Batch(jax.random.normal(k[0], (B, 2)), jnp.tanh(jax.random.normal(k[1], (B, 1))),
+                  jax.random.normal(k[2], (B,)), jnp.ones((B,)), jax.random.normal(k[3], (B, 2)))
+    eps_pi, eps_next = jax.random.normal(k[4], (2, B, 1))
+    learner = Learner(tr.actor, tr.critic, optax.adam(CFG.learning_rate), optax.adam(CFG.learning_rate),
+                      optax.adam(CFG.learning_rate), CFG.gamma, CFG.tau, -1.0)
+    new, m = sac_update(learner, p, batch, eps_pi, eps_next)
+    alpha = jnp.exp(p.log_alpha)
+    y = losses.soft_target(tr.actor, tr.critic, p.actor, p.target_critic, batch.next_obs, batch.reward,
+                           batch.discount, eps_next, alpha, CFG.gamma)
+    c_loss, q_mean = losses.critic_loss(tr.critic, p.critic, batch.obs, batch.action, y)
+    a_loss, logp = losses.actor_loss(tr.actor, tr.critic, p.actor, new.critic, batch.obs, eps_pi, alpha)
+    np.testing.assert_allclose(float(m["critic_loss"]), float(c_loss), rtol=1e-6)
+    np.testing.assert_allclose(float(m["q_mean"]), float(q_mean), rtol=1e-6)
+    np.testing.assert_allclose(float(m["actor_loss"]), float(a_loss), rtol=1e-5)
+    np.testing.assert_allclose(float(m["entropy"]), -float(jnp.mean(logp)), rtol=1e-5)
+    np.testing.assert_allclose(float(m["alpha_loss"]),
+                               float(losses.alpha_loss(p.log_alpha, logp, -1.0)), rtol=1e-5, atol=1e-7)
+    jax.tree.map(lambda t, t0, c: np.testing.assert_allclose(np.asarray(t), np.asarray(t0 + CFG.tau * (c - t0)),
+                                                             rtol=1e-6, atol=1e-7),
+                 new.target_critic, p.target_critic, new.critic)

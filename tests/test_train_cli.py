@@ -1,5 +1,6 @@
 """`python -m stt_rl.train` end to end on tiny settings: the run directory, `--resume` after a
-SIGKILL giving the same metrics as an uninterrupted run, and `python -m stt_rl.evaluate`."""
+SIGKILL giving the same metrics as an uninterrupted run, `python -m stt_rl.evaluate`, the compile
+cache's folder, the run directory's tube (reused only by a resume that matches), and the errors."""
 import csv
 import json
 import os
@@ -47,40 +48,43 @@ def full_run(tmp_path_factory):
 
 
 def test_compile_cache_holds_the_run(tmp_path):
-    """run.compile_cache: the first run stores its compiled chunk, evaluator and init; a second
+    """--compile-cache DIR: the first run stores its compiled chunk, evaluator and init; a second
     run of the same shapes (another seed) loads them: nothing new is written."""
     cache = tmp_path / "xla"
-    args = ["experiments/quickstart.toml", *TINY, "run.total_steps=1600", f"run.compile_cache={cache}",
+    args = ["experiments/quickstart.toml", *TINY, "run.total_steps=1600", "--compile-cache", str(cache),
             "run.tensorboard=false"]
     p = _train([*args, f"run.out_dir={tmp_path / 'a'}", "--no-eval"])
     _, se = p.communicate(timeout=900)
     assert p.returncode == 0, se[-4000:]
-    first = sorted(os.listdir(cache))
-    assert any(n.startswith("jit_chunk_local") for n in first), first
-    assert any(n.startswith("jit_evaluate") for n in first), first
+    big = ("jit_chunk_local", "jit_evaluate", "jit_init_global")
+    first = {n for n in os.listdir(cache) if n.startswith(big)}
+    assert {n.split("-")[0] for n in first} == set(big), first
     p = _train([*args, f"run.out_dir={tmp_path / 'b'}", "run.seed=1", "--no-eval"])
     _, se = p.communicate(timeout=900)
     assert p.returncode == 0, se[-4000:]
-    assert sorted(os.listdir(cache)) == first
+    # the trainer, the evaluator and the initializer were loaded, not compiled again (small jits
+    # may cross the 0.2 s threshold on a loaded machine in one run and not the other)
+    assert {n for n in os.listdir(cache) if n.startswith(big)} == first
 
 
-def test_compile_cache_auto_and_off(tmp_path, monkeypatch):
+def test_compile_cache_folder_comes_from_the_cli_or_the_environment(tmp_path, monkeypatch):
     import jax
-    from stt_rl.train import use_compile_cache
+    from stt_rl.task import use_compile_cache
 
     keys = ("jax_enable_compilation_cache", "jax_compilation_cache_dir",
             "jax_persistent_cache_min_compile_time_secs")
     saved = {k: getattr(jax.config, k) for k in keys}
     try:
         monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "env"))
-        assert use_compile_cache("auto") == str(tmp_path / "env")
+        assert use_compile_cache(True) == str(tmp_path / "env")
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "env")
+        assert use_compile_cache(True, str(tmp_path / "cli")) == str(tmp_path / "cli")  # the CLI wins
+        assert (tmp_path / "cli").is_dir()
         monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
         monkeypatch.setenv("HOME", str(tmp_path / "home"))
-        assert use_compile_cache("auto") == str(tmp_path / "home" / ".cache" / "stt-rl" / "xla")
-        assert use_compile_cache(str(tmp_path / "mine")) == str(tmp_path / "mine")
-        assert (tmp_path / "mine").is_dir()
-        assert use_compile_cache("") is None and not jax.config.jax_enable_compilation_cache
+        assert use_compile_cache(True) == str(tmp_path / "home" / ".cache" / "stt-rl" / "xla")
+        assert use_compile_cache(False, str(tmp_path / "cli")) is None
+        assert not jax.config.jax_enable_compilation_cache
     finally:
         for k, v in saved.items():
             jax.config.update(k, v)
@@ -89,13 +93,30 @@ def test_compile_cache_auto_and_off(tmp_path, monkeypatch):
 
 
 def test_compile_cache_bad_dir_is_a_config_error(tmp_path):
-    from stt_rl.train import use_compile_cache
+    from stt_rl.task import use_compile_cache
     from stt_rl.config import ConfigError
 
     f = tmp_path / "file"
     f.write_text("")
-    with pytest.raises(ConfigError, match="run.compile_cache"):
-        use_compile_cache(str(f / "sub"))
+    with pytest.raises(ConfigError, match="--compile-cache: cannot create"):
+        use_compile_cache(True, str(f / "sub"))
+
+
+def test_a_run_directory_never_picks_the_cache_folder(tmp_path, capsys):
+    """A saved config.toml (what --resume and evaluate read) with a folder in run.compile_cache is
+    refused, whatever the folder: only the CLI or the environment name it."""
+    from stt_rl.evaluate import main as evaluate_main
+    from stt_rl.train import main as train_main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text('[spec]\nformula = "G[0,1] x >= 0"\nvariables = ["x"]\nhorizon = 1.0\n'
+                                     f'[run]\ncompile_cache = "{tmp_path / "evil"}"\n')
+    assert train_main(["--resume", str(run)]) == 2
+    assert "run.compile_cache: true or false" in capsys.readouterr().err
+    assert evaluate_main([str(run)]) == 2
+    assert "--compile-cache DIR" in capsys.readouterr().err
+    assert not (tmp_path / "evil").exists()
 
 
 def test_run_dir_holds_everything(full_run):
@@ -157,13 +178,18 @@ def test_resume_after_kill_matches(full_run):
 def test_evaluate_cli(full_run, tmp_path):
     _, out, _, _ = full_run
     npz = tmp_path / "e.npz"
+    cache = tmp_path / "xla"
     r = subprocess.run([sys.executable, "-m", "stt_rl.evaluate", str(out), "--episodes", "30",
-                        "--out", str(npz), "--checkpoint", "last", "--no-figures"],
+                        "--out", str(npz), "--checkpoint", "8000", "--no-figures", "--compile-cache", str(cache)],
                        env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-4000:]
     assert np.load(npz)["states"].shape[0] == 30
     ev = json.loads((out / "eval.json").read_text())
-    assert ev["episodes"] == 30 and ev["checkpoint"] == "last" and ev["checkpoint_env_steps"] == 9600
+    assert ev["episodes"] == 30 and ev["checkpoint"] == "8000" and ev["checkpoint_env_steps"] == 8000
+    assert any(n.startswith("jit_evaluate") for n in os.listdir(cache))  # the folder of --compile-cache
+    r = subprocess.run([sys.executable, "-m", "stt_rl.evaluate", str(out), "--checkpoint", "123"],
+                       env=_env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "no checkpoint at 123 env steps; there are" in r.stderr
 
 
 def test_cli_errors(tmp_path):
@@ -174,11 +200,68 @@ def test_cli_errors(tmp_path):
 
 @pytest.mark.parametrize("override, message", [
     ("tube.path=nope.json", "config error: tube.path: no such file: nope.json"),
-    ("sac.tube_starts_rates=true", "config error: sac.tube_starts_rates needs sac.tube_starts > 0"),
-    ("sac.tube_starts_window=[0.0,2.0]", "config error: sac.tube_starts_window needs sac.tube_starts > 0"),
+    ("aids.tube_starts_rates=true", "config error: aids.tube_starts_rates needs aids.tube_starts > 0"),
+    ("aids.tube_starts_window=[0.0,2.0]", "config error: aids.tube_starts_window needs aids.tube_starts > 0"),
+    ("sac.tube_starts=0.5", "config error: sac.tube_starts has moved to aids.tube_starts"),
+    ("sac.train_episode_length=1.0", "config error: sac.train_episode_length has moved to aids.episode_length"),
+    ("sac.obs_scale=[1.0]", "config error: sac.obs_scale has 1 entries; the state ('x', 'y', 'theta') has 3"),
+    ("env.overrides.auto_reset=true", "config error: env.overrides.auto_reset: not an override of a training run"),
 ])
 def test_cli_errors_found_while_building_the_run(tmp_path, capsys, override, message):
     from stt_rl.train import main
 
     assert main(["experiments/quickstart.toml", override, f"run.out_dir={tmp_path / 'run'}"]) == 2
     assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists() or not os.listdir(tmp_path / "run")  # a failed start leaves nothing
+
+
+def test_fresh_run_refuses_a_directory_that_holds_a_run(tmp_path, capsys):
+    """Issue 19: a tube.json (here another spec's) in run.out_dir is never trained on by a fresh run."""
+    from stt_rl.train import main
+
+    for held in ("tube.json", "metrics.csv", "checkpoints/1"):
+        run = tmp_path / held.replace("/", "_")
+        (run / held).parent.mkdir(parents=True, exist_ok=True)
+        (run / held).write_text("{}") if "." in held else (run / held).mkdir()
+        assert main(["experiments/quickstart.toml", *TINY, f"run.out_dir={run}"]) == 2
+        err = capsys.readouterr().err
+        assert f"config error: run.out_dir: {run} already holds a run ({held.split('/')[0]}" in err
+        assert "--resume" in err and len(err.strip().splitlines()) == 1
+
+
+def test_resume_and_evaluate_refuse_a_tube_made_for_another_spec(full_run, tmp_path, capsys):
+    import shutil
+
+    from stt_rl.evaluate import main as evaluate_main
+    from stt_rl.train import main as train_main
+
+    _, full, _, _ = full_run
+    run = tmp_path / "moved"
+    shutil.copytree(full, run)
+    record = json.loads((run / "run.json").read_text())
+    assert set(record) >= {"spec_sha256", "tube"} and record["tube"]["settings"]["shape"] == "ball"
+    cfg = (run / "config.toml").read_text()
+    (run / "config.toml").write_text(cfg.replace("F[4,5] in(G)", "F[3,5] in(G)"))  # another spec
+    assert train_main(["--resume", str(run), "--no-eval"]) == 2
+    assert "its tube.json was made for another spec than the config's" in capsys.readouterr().err
+    assert evaluate_main([str(run), "--episodes", "4"]) == 2
+    assert "made for another spec" in capsys.readouterr().err
+    (run / "config.toml").write_text(cfg.replace("width_weight = 1.0", "width_weight = 0.5"))  # other settings
+    assert evaluate_main([str(run), "--episodes", "4"]) == 2
+    assert "made for another [tube] settings" in capsys.readouterr().err
+
+
+def test_inline_spec_errors_name_the_config_file(tmp_path, capsys):
+    from stt_rl.train import main
+
+    text = open("experiments/quickstart.toml").read()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("F[4,5] in(G)", "F[4,5] in(Goal)"))
+    assert main([str(bad), f"run.out_dir={tmp_path / 'run'}"]) == 2
+    err = capsys.readouterr().err
+    line = next(i for i, ln in enumerate(bad.read_text().splitlines(), 1) if ln.startswith("formula"))
+    assert f"spec error: {bad}, line {line}, column" in err and "key 'spec.formula'" in err and "Goal" in err
+    bad.write_text(text.replace("O = { x = [4, 5]", "O = { z = [4, 5]"))
+    assert main([str(bad), f"run.out_dir={tmp_path / 'run'}"]) == 2
+    err = capsys.readouterr().err
+    assert f"spec error: {bad}, key 'spec.regions.O.z': unknown variable 'z'" in err

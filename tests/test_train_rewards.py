@@ -1,4 +1,5 @@
-"""Reward selection: the tube reward comes from envs; the funnel and sparse baselines."""
+"""The reward table (stt_rl.reward.REWARDS): the tube reward, the funnel and sparse baselines, the
+scale and floor, and where the task puts the reward in the env stack."""
 import dataclasses
 
 import jax
@@ -6,16 +7,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import envs
+from envs import wrappers as W
 from stt_rl import config as C
 from stt_rl import reward, stl
-from stt_rl.train import build_task, spec_of
+from stt_rl.task import build_task, load_config
 
-QS = C.load("experiments/quickstart.toml")
+QS = load_config("experiments/quickstart.toml")
 
 
 def _task(kind, tmp_path):
     cfg = C.apply_overrides(QS, [f"reward.kind={kind}"])
-    return cfg, build_task(cfg, str(tmp_path))
+    return cfg, build_task(cfg)
 
 
 def _episode(env, key, steps):
@@ -60,18 +63,40 @@ def test_instant_robustness_gates_windows():
     assert f(3.0, 1.5) >= 1e5                      # nothing active
 
 
-def test_tube_reward_kwargs_and_unknown_kind(tmp_path):
-    spec = spec_of(QS)
-    kw = reward.env_overrides(dataclasses.replace(QS.reward, gains=(2.0,)), "TUBE")
-    assert kw == {"tube": "TUBE", "reward_gains": 2.0}
+def _layers(env):
+    out = []
+    while env is not None:
+        out.append(type(env).__name__)
+        env = getattr(env, "env", None)
+    return out
+
+
+@pytest.mark.parametrize("kind, cls", [("tube", "TubeReward"), ("funnel", "FunnelReward"),
+                                       ("sparse", "SparseRobustness")])
+def test_the_table_puts_each_reward_under_the_time_feature(kind, cls, tmp_path):
+    assert set(reward.REWARDS) == set(reward.KINDS) == {"tube", "funnel", "sparse"}
+    cfg = C.apply_overrides(QS, [f"reward.kind={kind}", "reward.scale=0.5"])
+    layers = _layers(build_task(cfg).env)
+    # the reward and its scale sit on the physical env, under the time feature and the NaN guard
+    assert layers.index("NonFiniteGuard") < layers.index("TimeAugmentation") < layers.index("Scaled") \
+        < layers.index(cls) < layers.index("AnalyticEnv")
+
+
+def test_tube_reward_gains_and_unknown_kind():
+    task = build_task(QS)
+    bare = envs.dynamics("turtlebot")
+    env = reward.wrap(bare, dataclasses.replace(QS.reward, gains=(2.0,)), spec=task.spec, tube=task.tube)
+    assert isinstance(env, W.TubeReward) and float(env._gains) == 2.0
     with pytest.raises(ValueError, match="reward.kind"):
-        reward.env_overrides(dataclasses.replace(QS.reward, kind="dense"), None)
+        reward.wrap(bare, dataclasses.replace(QS.reward, kind="dense"), spec=task.spec, tube=task.tube)
+    with pytest.raises(C.ConfigError, match="reward.kind = 'dense'"):
+        load_config("experiments/quickstart.toml", ["reward.kind=dense"])
 
 
 def test_reward_floor_bounds_the_scaled_tube_reward(tmp_path):
     base = C.apply_overrides(QS, ["reward.scale=0.5"])
     floored = C.apply_overrides(QS, ["reward.scale=0.5", "reward.floor=-2.0"])
-    r0, _, _ = _episode(build_task(base, str(tmp_path / "a")).env, jax.random.PRNGKey(2), 40)
-    r1, _, _ = _episode(build_task(floored, str(tmp_path / "b")).env, jax.random.PRNGKey(2), 40)
+    r0, _, _ = _episode(build_task(base).env, jax.random.PRNGKey(2), 40)
+    r1, _, _ = _episode(build_task(floored).env, jax.random.PRNGKey(2), 40)
     assert np.any(r0 < -2.0) and np.any(r0 > -2.0)  # the floor binds on some steps, not all
     np.testing.assert_allclose(r1, np.maximum(r0, -2.0), rtol=1e-6)

@@ -1,15 +1,17 @@
-"""sac.tube_features: the networks' input gains the normalized tube error and the centre's rate,
-computed from [x, t] alone, against a direct reference."""
-import dataclasses
-
+"""aids.tube_features: the observation gains the normalized tube error, the centre's rate and its
+move ahead, computed from (x, step) alone (envs.aids.tube_features), against a direct reference
+from tube.at; the wrapper and the task put them where the networks read them."""
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
 import envs
-from stt_rl.config import SACConfig
-from stt_rl.sac.trainer import make_features, tube_table
+from envs import aids as A
+from stt_rl import config as C
+from stt_rl import task as T
+from stt_rl.sac import make_features
 from stt_rl.tubes.basis import Basis
 from stt_rl.tubes.tube import Tube
 
@@ -17,69 +19,99 @@ ENV = envs.make("cartpole", auto_reset=False)
 RNG = np.random.default_rng(4)
 _C = RNG.normal(size=(6, 2)).astype(np.float32)
 RECT = Tube.from_numpy("rect", ("x", "theta"), Basis("bernstein", 5, 1, ENV.horizon), (_C - 0.4, _C + 0.6))
-CFG = SACConfig(obs_offset=(0.0, 0.0, 1.57, 0.0), obs_scale=(5.0, 5.0, 2.0, 8.0), tube_features=True)
-FEAT = make_features(CFG, ENV.observation_size, RECT, ENV)
+SCALE = np.asarray([5.0, 2.0], np.float32)  # obs_scale of x and theta
+TABLE = A.feature_table(RECT, ENV.dt, ENV.num_steps, ENV.state_names, rate_scale=SCALE)
+LOOK = A.feature_table(RECT, ENV.dt, ENV.num_steps, ENV.state_names, (0.1, 1.0), SCALE)
+
+
+def _at(t):
+    return (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(t, jnp.float32)))
 
 
 @given(k=st.integers(0, ENV.num_steps), x=st.lists(st.floats(-3, 3), min_size=4, max_size=4))
-def test_rect_features_match_the_tube_at_the_observation_time(k, x):
-    obs = np.asarray(x + [k * ENV.dt / ENV.horizon], np.float32)
-    f = np.asarray(FEAT(jnp.asarray(obs)))
-    assert f.shape == (5 + 2 + 2,)
-    np.testing.assert_allclose(f[:4], (obs[:4] - np.asarray(CFG.obs_offset)) / np.asarray(CFG.obs_scale),
-                               rtol=1e-5, atol=1e-6)
-    assert f[4] == pytest.approx(obs[4])
-    lo, hi = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(k * ENV.dt, jnp.float32)))
-    e = (obs[[0, 2]] - (lo + hi) / 2) / ((hi - lo) / 2)
-    np.testing.assert_allclose(f[5:7], np.clip(e, -10, 10), rtol=1e-4, atol=1e-4)
+def test_rect_features_match_the_tube_at_the_step_time(k, x):
+    x = np.asarray(x, np.float32)
+    f = np.asarray(A.tube_features(TABLE, jnp.asarray(x), jnp.int32(k)))
+    assert f.shape == (TABLE.size,) == (2 + 2,)
+    lo, hi = _at(k * ENV.dt)
+    e = (x[[0, 2]] - (lo + hi) / 2) / ((hi - lo) / 2)
+    np.testing.assert_allclose(f[:2], np.clip(e, -10, 10), rtol=1e-4, atol=1e-4)
     # the centre's rate against a central difference of the tube itself
     h = 1e-2
     t = np.clip(k * ENV.dt, h, ENV.horizon - h)
-    a1, b1 = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(t + h, jnp.float32)))
-    a0, b0 = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(t - h, jnp.float32)))
+    (a1, b1), (a0, b0) = _at(t + h), _at(t - h)
     rate = ((a1 + b1) - (a0 + b0)) / 4 / h
-    np.testing.assert_allclose(f[7:9], rate / np.asarray(CFG.obs_scale)[[0, 2]], rtol=0.05, atol=0.05)
-
-
-def test_ball_tube_table_and_errors():
-    env = envs.make("turtlebot", auto_reset=False)
-    c = RNG.normal(size=(4, 2)).astype(np.float32)
-    ball = Tube.from_numpy("ball", ("x", "y"), Basis("bernstein", 3, 1, env.horizon),
-                           (c, np.full(4, 1.5, np.float32)))
-    centre, half, rate = tube_table(ball, env.dt, env.num_steps)
-    assert centre.shape == half.shape == rate.shape == (env.num_steps + 1, 2)
-    np.testing.assert_allclose(half, 1.5, rtol=1e-5)
-    f = make_features(dataclasses.replace(CFG, obs_offset=(), obs_scale=()), env.observation_size, ball, env)
-    obs = jnp.asarray([centre[10, 0] + 0.75, centre[10, 1], 0.3, 10 * env.dt / env.horizon], jnp.float32)
-    np.testing.assert_allclose(np.asarray(f(obs))[4:6], [0.5, 0.0], atol=1e-4)
-    with pytest.raises(ValueError, match="time_aware"):
-        make_features(dataclasses.replace(CFG, time_aware=False), ENV.observation_size, RECT, ENV)
-    with pytest.raises(ValueError, match="needs the tube"):
-        make_features(CFG, ENV.observation_size)
-    plain = make_features(dataclasses.replace(CFG, tube_features=False), ENV.observation_size)
-    assert plain(jnp.zeros(5)).shape == (5,)
-
-
-LOOK = dataclasses.replace(CFG, tube_lookahead=(0.1, 1.0))
-FEAT_LOOK = make_features(LOOK, ENV.observation_size, RECT, ENV)
+    np.testing.assert_allclose(f[2:4], rate / SCALE, rtol=0.05, atol=0.05)
 
 
 @given(k=st.integers(0, ENV.num_steps), x=st.lists(st.floats(-3, 3), min_size=4, max_size=4))
 def test_lookahead_is_the_centres_move_ahead_over_the_half_width(k, x):
-    obs = np.asarray(x + [k * ENV.dt / ENV.horizon], np.float32)
-    f = np.asarray(FEAT_LOOK(jnp.asarray(obs)))
-    assert f.shape == (5 + 2 + 2 + 2 * 2,)
-    np.testing.assert_allclose(f[:9], np.asarray(FEAT(jnp.asarray(obs))), rtol=1e-6, atol=1e-6)
-    lo, hi = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(k * ENV.dt, jnp.float32)))
+    x = np.asarray(x, np.float32)
+    f = np.asarray(A.tube_features(LOOK, jnp.asarray(x), jnp.int32(k)))
+    assert f.shape == (4 + 2 * 2,)
+    np.testing.assert_array_equal(f[:4], np.asarray(A.tube_features(TABLE, jnp.asarray(x), jnp.int32(k))))
+    lo, hi = _at(k * ENV.dt)
     for j, d in enumerate((0.1, 1.0)):
         ka = min(k + int(round(d / ENV.dt)), ENV.num_steps)  # clipped at the horizon
-        la, ha = (np.asarray(v, np.float64) for v in RECT.at(jnp.asarray(ka * ENV.dt, jnp.float32)))
+        la, ha = _at(ka * ENV.dt)
         want = ((la + ha) / 2 - (lo + hi) / 2) / ((hi - lo) / 2)
-        np.testing.assert_allclose(f[9 + 2 * j: 11 + 2 * j], np.clip(want, -10, 10), rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(f[4 + 2 * j: 6 + 2 * j], np.clip(want, -10, 10), rtol=1e-4, atol=1e-4)
 
 
-def test_lookahead_errors():
-    with pytest.raises(ValueError, match="needs sac.tube_features"):
-        make_features(dataclasses.replace(LOOK, tube_features=False), ENV.observation_size, RECT, ENV)
+def test_features_of_time_equal_those_of_the_step():
+    """An exported policy has (x, t): feature_step(t) gives the step the env used."""
+    k = np.arange(ENV.num_steps + 1)
+    t = k.astype(np.float32) * np.float32(ENV.dt)
+    np.testing.assert_array_equal(np.asarray(A.feature_step(TABLE, jnp.asarray(t))), k)
+    x = jnp.asarray(RNG.normal(size=(k.size, 4)), jnp.float32)
+    features = jax.jit(lambda x, t: A.tube_features(LOOK, x, A.feature_step(LOOK, t)))
+    np.testing.assert_array_equal(np.asarray(features(x, jnp.asarray(t))),
+                                  np.asarray(A.tube_features(LOOK, x, jnp.asarray(k, jnp.int32))))
+
+
+def test_ball_table_and_errors():
+    env = envs.make("turtlebot", auto_reset=False)
+    c = RNG.normal(size=(4, 2)).astype(np.float32)
+    ball = Tube.from_numpy("ball", ("x", "y"), Basis("bernstein", 3, 1, env.horizon),
+                           (c, np.full(4, 1.5, np.float32)))
+    centre, half, rate = A.tube_table(ball, env.dt, env.num_steps)
+    assert centre.shape == half.shape == rate.shape == (env.num_steps + 1, 2)
+    np.testing.assert_allclose(half, 1.5, rtol=1e-5)
+    table = A.feature_table(ball, env.dt, env.num_steps, env.state_names)
+    x = jnp.asarray([centre[10, 0] + 0.75, centre[10, 1], 0.3], jnp.float32)
+    np.testing.assert_allclose(np.asarray(A.tube_features(table, x, jnp.int32(10)))[:2], [0.5, 0.0], atol=1e-4)
     with pytest.raises(ValueError, match="> 0"):
-        make_features(dataclasses.replace(LOOK, tube_lookahead=(0.0,)), ENV.observation_size, RECT, ENV)
+        A.feature_table(ball, env.dt, env.num_steps, env.state_names, (0.0,))
+    with pytest.raises(ValueError, match="not in the state"):
+        A.feature_table(ball, env.dt, env.num_steps, ("a", "b"))
+
+
+def test_wrapper_appends_the_features_after_the_time():
+    env = A.TubeFeatures(ENV, RECT, (0.1, 1.0), SCALE)
+    assert env.observation_size == ENV.observation_size + LOOK.size
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    s = jax.jit(env.step)(s, jnp.array([0.3]))
+    base = jax.jit(ENV.step)(jax.jit(ENV.reset)(jax.random.PRNGKey(0)), jnp.array([0.3]))
+    np.testing.assert_array_equal(np.asarray(s.obs[:5]), np.asarray(base.obs))  # [x, t / t_f] first
+    want = A.tube_features(LOOK, base.obs[:4], base.info["step"])
+    np.testing.assert_array_equal(np.asarray(s.obs[5:]), np.asarray(want))
+
+
+def test_task_composes_features_the_networks_read():
+    cfg = T.load_config("experiments/cartpole.toml")
+    task = T.build_task(cfg)
+    assert isinstance(task.env, A.TubeFeatures)  # the policy reads them in evaluation too
+    n = len(task.env.state_names)
+    s = task.env.reset(jax.random.PRNGKey(1))
+    f = make_features(cfg.sac, n)(s.obs)
+    off, scale = np.asarray(cfg.sac.obs_offset), np.asarray(cfg.sac.obs_scale)
+    np.testing.assert_allclose(np.asarray(f[:n]), (np.asarray(s.obs[:n]) - off) / scale, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(f[n:]), np.asarray(s.obs[n:]))  # t, then the features
+    idx = list(task.env.table.index)
+    np.testing.assert_allclose(task.env.table.rate * scale[idx],
+                               A.tube_table(task.tube, task.env.dt, task.env.num_steps)[2], rtol=1e-6)
+    for bad, msg in ((["aids.tube_features=false", "aids.tube_lookahead=[0.1]"], "needs aids.tube_features"),
+                     (["sac.time_aware=false"], "needs sac.time_aware"),
+                     (["aids.tube_lookahead=[0.0]"], "> 0")):
+        with pytest.raises(C.ConfigError, match=msg):
+            T.load_config("experiments/cartpole.toml", bad)

@@ -1,13 +1,14 @@
-"""TubeStarts (reference state initialization along the tube): where the starts land, their clock,
-the share of them, and that training-only starts leave the evaluation env alone."""
+"""TubeStarts (reference state initialization along the tube, envs.aids): where the starts land,
+their clock, the share of them, and that training-only starts leave the evaluation env alone."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import envs
-from envs import wrappers as W
+from envs import aids as A
 from stt_rl import config as C
+from stt_rl import task as T
 from stt_rl.tubes.basis import Basis
 from stt_rl.tubes.tube import Tube
 
@@ -31,17 +32,24 @@ def _resets(env, seed=0):
     return jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(seed), B))
 
 
+def _with_starts(name, tube, **kw):
+    """The standard stack of `name` with TubeStarts(tube, **kw) on the bare dynamics, below the
+    tube reward, as stt_rl.task composes it."""
+    cfg = envs.config(name, tube=tube, auto_reset=False)
+    return envs.wrap(A.TubeStarts(envs.dynamics(name, _config=cfg), tube, **kw), cfg)
+
+
 def _cartpole_starts(**kw):
     """(base env, tube, start steps k, start observations) of B cart-pole resets with tube starts."""
     base = envs.make("cartpole", auto_reset=False)
     tube = _rect_tube(base.horizon)
-    s = _resets(envs.make("cartpole", tube=tube, auto_reset=False, **kw))
+    s = _resets(_with_starts("cartpole", tube, **kw))
     return base, tube, np.asarray(s.info["step"]), np.asarray(s.obs)
 
 
 @pytest.mark.parametrize("shrink", [0.5, 1.0])
 def test_rect_starts_lie_in_the_shrunk_tube_at_their_time(shrink):
-    base, tube, k, obs = _cartpole_starts(tube_starts=0.6, tube_starts_shrink=shrink)
+    base, tube, k, obs = _cartpole_starts(prob=0.6, shrink=shrink)
     moved = k > 0
     # the share of tube starts is the probability (binomial, 2048 draws: 5 sigma is about 0.055)
     assert abs(moved.mean() - 0.6) < 0.06
@@ -66,7 +74,7 @@ def test_rect_starts_lie_in_the_shrunk_tube_at_their_time(shrink):
 def test_ball_starts_lie_in_the_shrunk_ball():
     base = envs.make("turtlebot", auto_reset=False)
     tube = _ball_tube(base.horizon)
-    env = envs.make("turtlebot", tube=tube, tube_starts=1.0, tube_starts_shrink=0.5, auto_reset=False)
+    env = _with_starts("turtlebot", tube, prob=1.0, shrink=0.5)
     s = _resets(env)
     k = np.asarray(s.info["step"])
     assert k.min() >= 1
@@ -81,7 +89,7 @@ def test_ball_starts_lie_in_the_shrunk_ball():
 
 
 def test_episodes_from_tube_starts_end_at_the_horizon():
-    env = envs.make("spacecraft", tube=_spacecraft_tube(), tube_starts=1.0, auto_reset=False)
+    env = _with_starts("spacecraft", _spacecraft_tube(), prob=1.0)
     s = _resets(env)
     k = np.asarray(s.info["step"])
     step = jax.jit(jax.vmap(env.step))
@@ -104,16 +112,14 @@ def _spacecraft_tube():
     return Tube.from_numpy("rect", ("w1", "w2", "w3"), Basis("bernstein", 3, 1, h), (c - 0.3, c + 0.3))
 
 
-def test_probability_zero_is_the_plain_reset_and_bad_settings_fail():
+def test_bad_settings_fail():
     tube = _rect_tube(envs.make("cartpole").horizon)
     plain = envs.make("cartpole", tube=tube, auto_reset=False)
-    assert not _has(plain, W.TubeStarts)
-    with pytest.raises(ValueError, match="needs a tube"):
-        envs.make("cartpole", tube_starts=0.5)
+    assert not _has(plain, A.TubeStarts)  # envs.make has no training aids
     with pytest.raises(ValueError, match="probability"):
-        envs.make("cartpole", tube=tube, tube_starts=1.5)
+        _with_starts("cartpole", tube, prob=1.5)
     with pytest.raises(ValueError, match="shrink"):
-        envs.make("cartpole", tube=tube, tube_starts=0.5, tube_starts_shrink=2.0)
+        _with_starts("cartpole", tube, prob=0.5, shrink=2.0)
 
 
 def _has(env, cls):
@@ -124,23 +130,20 @@ def _has(env, cls):
     return False
 
 
-def test_train_task_uses_tube_starts_and_evaluation_does_not(tmp_path):
-    from stt_rl.train import build_task
-
-    cfg = C.load("experiments/quickstart.toml", ["sac.tube_starts=0.5", f"run.out_dir={tmp_path}"])
-    task = build_task(cfg, str(tmp_path))
-    assert _has(task.train_env, W.TubeStarts) and not _has(task.env, W.TubeStarts)
+def test_train_task_uses_tube_starts_and_evaluation_does_not():
+    cfg = T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5"])
+    task = T.build_task(cfg)
+    assert _has(task.train_env, A.TubeStarts) and not _has(task.env, A.TubeStarts)
     # same state pytree: the trainer's checkpoints restore into either
     a = jax.eval_shape(task.env.reset, jax.random.PRNGKey(0))
     b = jax.eval_shape(task.train_env.reset, jax.random.PRNGKey(0))
     assert jax.tree.structure(a) == jax.tree.structure(b)
-    with pytest.raises(C.ConfigError, match="tube_starts"):
-        build_task(C.load("experiments/quickstart.toml", ["sac.tube_starts=0.5", "reward.kind=sparse"]),
-                   str(tmp_path / "sparse"))
+    with pytest.raises(C.ConfigError, match="aids.tube_starts needs a history-free reward"):
+        T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5", "reward.kind=sparse"])
 
 
 def test_rates_start_at_the_tube_centres_rate():
-    base, tube, k, obs = _cartpole_starts(tube_starts=1.0, tube_starts_rates=True)
+    base, tube, k, obs = _cartpole_starts(prob=1.0, rates=True)
     # reference: the centre's rate by central differences of tube.at on the step grid
     dt = np.float32(base.dt)
     t = np.arange(base.num_steps + 1, dtype=np.float32) * dt
@@ -153,36 +156,35 @@ def test_rates_start_at_the_tube_centres_rate():
     assert np.all(np.abs(obs[:, [0, 2]] - c) <= 0.5 * h + 1e-4)
 
 
-def test_rates_need_rate_variables_and_tube_starts(tmp_path):
+def test_rates_need_rate_variables_and_tube_starts():
     base = envs.make("turtlebot", auto_reset=False)
     with pytest.raises(ValueError, match="no rate variable"):
-        envs.make("turtlebot", tube=_ball_tube(base.horizon), tube_starts=1.0, tube_starts_rates=True)
-    from stt_rl.train import build_task
-    with pytest.raises(C.ConfigError, match="tube_starts_rates"):
-        build_task(C.load("experiments/quickstart.toml", ["sac.tube_starts_rates=true", f"run.out_dir={tmp_path}"]),
-                   str(tmp_path))
+        _with_starts("turtlebot", _ball_tube(base.horizon), prob=1.0, rates=True)
+    with pytest.raises(C.ConfigError, match="aids.tube_starts_rates needs aids.tube_starts > 0"):
+        T.load_config("experiments/quickstart.toml", ["aids.tube_starts_rates=true"])
+    # the turtlebot has no v_dot: an error of the config, found when the run is built
+    with pytest.raises(C.ConfigError, match="aids.tube_starts: tube_starts_rates"):
+        T.build_task(T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5",
+                                                                    "aids.tube_starts_rates=true"]))
 
 
 def test_window_draws_the_start_times_inside_it():
-    base, tube, k, obs = _cartpole_starts(tube_starts=1.0, tube_starts_window=(0.5, 2.0))
+    base, tube, k, obs = _cartpole_starts(prob=1.0, window=(0.5, 2.0))
     t0 = k * base.dt
     assert t0.min() >= 0.5 - 1e-6 and t0.max() <= 2.0 + 1e-6
     # uniform over the window's 76 steps: both ends are drawn
     assert t0.min() < 0.55 and t0.max() > 1.95
     for bad in ((2.0, 1.0), (-1.0, 1.0), (1.0,), (0.0, 0.001)):
         with pytest.raises(ValueError, match="tube_starts_window"):
-            envs.make("cartpole", tube=tube, tube_starts=1.0, tube_starts_window=bad)
+            _with_starts("cartpole", tube, prob=1.0, window=bad)
 
 
-def test_train_episode_length_limits_training_episodes_only(tmp_path):
-    from stt_rl.train import build_task
-    cfg = C.load("experiments/quickstart.toml", ["sac.train_episode_length=1.5", f"run.out_dir={tmp_path}"])
-    task = build_task(cfg, str(tmp_path))
+def test_episode_length_limits_training_episodes_only():
+    cfg = T.load_config("experiments/quickstart.toml", ["aids.episode_length=1.5"])
+    task = T.build_task(cfg)
     assert task.train_env.max_steps == round(1.5 / task.env.dt)
     assert not hasattr(task.env, "max_steps")  # evaluation: the full horizon
-    with pytest.raises(C.ConfigError, match="train_episode_length"):
-        build_task(C.load("experiments/quickstart.toml", ["sac.train_episode_length=-1.0",
-                                                          f"run.out_dir={tmp_path}"]), str(tmp_path))
+    with pytest.raises(C.ConfigError, match="aids.episode_length"):
+        T.load_config("experiments/quickstart.toml", ["aids.episode_length=-1.0"])
     with pytest.raises(C.ConfigError, match="history-free"):
-        build_task(C.load("experiments/quickstart.toml", ["sac.train_episode_length=1.0", "reward.kind=sparse",
-                                                          f"run.out_dir={tmp_path}"]), str(tmp_path))
+        T.load_config("experiments/quickstart.toml", ["aids.episode_length=1.0", "reward.kind=sparse"])

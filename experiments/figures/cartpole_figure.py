@@ -26,6 +26,7 @@ def draw(run_dir: str, out: str, rollouts: int = 30, f_max: float = 20.0) -> str
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
+    from envs.base import state_indices
     from stt_rl import tubes
 
     d = np.load(os.path.join(run_dir, "eval.npz"))
@@ -37,8 +38,8 @@ def draw(run_dir: str, out: str, rollouts: int = 30, f_max: float = 20.0) -> str
     lo, hi = tube.at_np(t)
     ix, ith = 0, 2  # state (x, x_dot, theta, theta_dot)
     fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True, gridspec_kw={"height_ratios": [3, 3, 1.4]})
-    for a, j, k, name in ((ax[0], ix, list(tube.variables).index("x"), "x (m)"),
-                          (ax[1], ith, list(tube.variables).index("theta"), "theta (rad)")):
+    kx, kth = state_indices(("x", "theta"), tube.variables)  # their columns in the tube
+    for a, j, k, name in ((ax[0], ix, kx, "x (m)"), (ax[1], ith, kth, "theta (rad)")):
         a.fill_between(t, lo[:, k], hi[:, k], color="tab:orange", alpha=0.3, lw=0, label="tube")
         for s, r in zip(states, rob):
             a.plot(t, s[:, j], color="tab:green" if r > 0 else "tab:red", lw=0.7, alpha=0.8)

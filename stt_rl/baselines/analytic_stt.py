@@ -1,6 +1,6 @@
 """The analytic, approximation-free STT controller (Das, Choudhury, Jagtap), as a baseline.
 
-Per dimension i of a rect tube [l_i(t), u_i(t)] (shared/CASES.md, case 3):
+Per dimension i of a rect tube [l_i(t), u_i(t)] (docs/case_studies.md, the spacecraft):
 
     e_i   = (x_i - (l_i + u_i)/2) / ((u_i - l_i)/2)        normalized error, in (-1, 1) inside
     eps_i = ln((1 + e_i) / (1 - e_i))                        transformed error
@@ -30,22 +30,33 @@ finite (huge) input towards the centre, never a NaN.
         --tube experiments/tubes/phi3.json --episodes 1000 --out analytic_phi3.json
 
 The first argument is a spec TOML or an experiment config (stt_rl.config); with a config the env,
-dt and the tube (tube.path) come from it.
+dt and the tube (tube.path, else synthesized as ``stt_rl.task`` does, as a rect tube) come from it.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
+import inspect
 import json
-import math
 import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+import envs
+from envs.base import state_indices
+from stt_rl import stl, tubes
+from stt_rl import task as task_mod
+from stt_rl.config import Config, ConfigError, SpecConfig
+from stt_rl.config_io import read_toml
+from stt_rl.evaluator import tube_inside
+from stt_rl.stl import SpecError
+from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["NotApplicableError", "AnalyticSTT", "controller", "check_applicable", "rollout",
            "evaluate", "summarize", "load_problem", "main", "NOT_APPLICABLE"]
@@ -96,8 +107,6 @@ class AnalyticSTT:
 
 
 def _bare_env(env_name: str, **overrides):
-    import envs
-
     return envs.dynamics(env_name, "analytic", **overrides)
 
 
@@ -118,10 +127,8 @@ def check_applicable(env, tube, *, samples: int = 16, tol: float = 0.05, seed: i
     if not hasattr(env, "flow"):
         raise NotApplicableError(f"env {name!r} ({getattr(env, 'backend', '?')} backend) has no analytic "
                                  "flow(x, u); use the analytic backend")
-    from envs.wrappers import tube_indices
-
     try:
-        idx = tube_indices(tube, env.state_names)
+        idx = state_indices(tube.variables, env.state_names)
     except ValueError as e:
         raise NotApplicableError(str(e)) from None
     m = int(env.action_size)
@@ -157,8 +164,8 @@ def check_applicable(env, tube, *, samples: int = 16, tol: float = 0.05, seed: i
 def controller(env, tube, *, k: float = 100.0, e_guard: float = 1e-6) -> AnalyticSTT:
     """The analytic STT law for `env` (a bare analytic env) over the rect `tube`."""
     inputs = check_applicable(env, tube)
-    names = tuple(env.state_names)
-    return AnalyticSTT(tube, tuple(names.index(v) for v in tube.variables), inputs,
+    index = tuple(int(i) for i in state_indices(tube.variables, env.state_names))
+    return AnalyticSTT(tube, index, inputs,
                        int(env.action_size), float(k), float(e_guard))
 
 
@@ -172,9 +179,6 @@ def _saturate(input_set, u):
 def _derivative(env_name: str, cfg):
     """The env's continuous dynamics x' = f(x, u) (envs.<name>.derivative with the config's
     parameters), or None when the module has none."""
-    import importlib
-    import inspect
-
     mod = importlib.import_module(f"envs.{env_name}")
     f = getattr(mod, "derivative", None)
     if f is None:
@@ -212,8 +216,6 @@ def rollout(env_name: str, tube, x0, *, dt: float, horizon: float, control_dt: f
     where some |e_i| reached the guard), left_tube [N] (some hold started outside the tube),
     holds [N] (control steps taken), times [T+1].
     """
-    import envs
-
     env_overrides = dict(env_overrides or {})
     steps = int(round(horizon / dt))
     h_max = float(control_dt) if control_dt else dt / 100.0
@@ -326,10 +328,11 @@ def evaluate(spec, tube, env_name: str, *, episodes: int = 100, seed: int = 0, d
              k: float = 100.0, control_dt: float | None = None, e_guard: float = 1e-6,
              saturate: bool = False, until: str = "paper", env_overrides=None,
              keep_trajectories: bool = False) -> dict:
-    """Rollouts of the law from the spec's initial set, judged by the STL monitor on the states."""
-    from stt_rl import stl
-    from stt_rl.evaluate import tube_inside
-
+    """Rollouts of the analytic law over `tube` on the env `env_name` from `episodes` states of the
+    spec's initial set (rng `seed`), judged by the STL monitor on `spec` (semantics `until`) at
+    `dt` (default the env's); `k`, `control_dt`, `e_guard`, `saturate`, `env_overrides`: as in
+    ``rollout``. Returns the summary (``summarize``), with the arrays under "_arrays" when
+    `keep_trajectories`."""
     env_overrides = dict(env_overrides or {})
     base = _bare_env(env_name, **env_overrides)
     dt = float(dt or base.dt)
@@ -340,7 +343,7 @@ def evaluate(spec, tube, env_name: str, *, episodes: int = 100, seed: int = 0, d
                  e_guard=e_guard, saturate=saturate, env_overrides=env_overrides)
     wall = time.time() - t0
     names = tr["state_names"]
-    sidx = np.asarray([names.index(v) for v in spec.variables])
+    sidx = state_indices(spec.variables, names)
     signal = jnp.asarray(tr["states"][..., sidx])
     rob = np.asarray(stl.robustness(spec.formula, signal, dt, variables=tuple(spec.variables), until=until))
     inside = np.asarray(tube_inside(tube, jnp.asarray(tr["states"]), jnp.asarray(tr["times"], jnp.float32),
@@ -366,6 +369,7 @@ def _limit(input_set) -> float:
 
 
 def summarize(res: Mapping, input_set, meta: Mapping | None = None) -> dict:
+    """Scalars of the rollout arrays `res` against the limit of `input_set`, after `meta`."""
     rob = np.asarray(res["robustness"], np.float64)
     peak = np.asarray(res["u_peak"], np.float64)
     limit = _limit(input_set)
@@ -398,61 +402,49 @@ def summarize(res: Mapping, input_set, meta: Mapping | None = None) -> dict:
 # --------------------------------------------------------------------------- problem loading
 
 def _env_for_spec(spec) -> str:
-    import envs
-
     for name in envs.NAMES:
-        if set(spec.variables) <= set(envs.dynamics(name).state_names) and \
-                len(spec.variables) == len(envs.dynamics(name).state_names):
+        names = envs.dynamics(name).state_names
+        if set(spec.variables) <= set(names) and len(spec.variables) == len(names):
             return name
     raise ValueError(f"no environment has the state {tuple(spec.variables)}; pass --env")
 
 
 def load_problem(path: str, *, tube_path: str | None = None, env_name: str | None = None):
-    """(spec, tube, env_name, dt, env_overrides, until) from a spec TOML or an experiment config."""
-    import tomllib
-
-    from stt_rl import stl, tubes
-
-    with open(path, "rb") as f:
-        doc = tomllib.load(f)
-    dt = None
-    overrides: dict = {}
-    until = "paper"
-    tube = None
-    is_config = any(s in doc for s in ("env", "sac", "run", "reward")) or \
+    """(spec, tube, env_name, dt, env_overrides, until) from `path`, a spec TOML or an experiment
+    config; `tube_path` and `env_name` override what it gives. Without a tube file the tube is
+    synthesized by ``stt_rl.task.tube_settings`` (the spec file's [tube], the config's), as a rect."""
+    doc = read_toml(path)
+    is_config = any(s in doc for s in ("env", "sac", "aids", "run", "reward")) or \
         ("spec" in doc and "formula" not in doc["spec"] and "path" in doc["spec"])
     if is_config:
-        from stt_rl import config as config_mod
-        from stt_rl.train import spec_of
-
-        cfg = config_mod.load(path)
-        spec = spec_of(cfg)
+        cfg = task_mod.load_config(path)
+        spec = task_mod.spec_of(cfg)
         env_name = env_name or cfg.env.name
-        dt = cfg.env.dt
-        overrides = {k: v for k, v in cfg.env.overrides.items() if k not in ("tube", "reward_gains", "auto_reset",
-                                                                           "time_feature", "disturbance")}
-        until = cfg.spec.until
-        if not tube_path and cfg.tube.path:
-            tube_path = cfg.tube.path
+        overrides = {k: v for k, v in cfg.env.overrides.items()
+                     if k not in ("disturbance", "reward_at", "tube_evaluate")}
+        tube_path = tube_path or cfg.tube.path or None
     else:
+        cfg = Config(spec=SpecConfig(path=path))
         spec = stl.load_spec(path)
-        env_name = env_name or _env_for_spec(spec)
+        try:
+            env_name = env_name or _env_for_spec(spec)
+        except ValueError as e:
+            raise ConfigError(f"{path}: {e}") from None
+        overrides = {}
+    dt = cfg.env.dt
     if tube_path:
         tube = tubes.load(tube_path)
     else:
-        import envs
-
-        kw = dict(doc.get("tube", {})) if not is_config else {}
-        kw = {k: v for k, v in kw.items() if k not in ("shape",)}
-        kw.setdefault("dt", float(dt or envs.config(env_name, **{k: v for k, v in overrides.items()
-                                                                   if k == "dt"}).dt))
+        env_dt = dt or envs.config(env_name, **{k: v for k, v in overrides.items() if k == "dt"}).dt
         t0 = time.time()
-        tube = tubes.synthesize(spec, shape="rect", **kw)
+        tube = tubes.synthesize(spec, **{**task_mod.tube_settings(cfg, env_dt), "shape": "rect"})
         print(f"tube: synthesized {tube!r} in {time.time() - t0:.1f} s", file=sys.stderr)
-    return spec, tube, env_name, dt, overrides, until
+    return spec, tube, env_name, dt, overrides, cfg.spec.until
 
 
 def main(argv=None) -> dict:
+    """The CLI on `argv`: evaluate the law, print a summary line, write --out/--npz; returns the
+    report (exit code 3 when the law does not apply)."""
     p = argparse.ArgumentParser(prog="python -m stt_rl.baselines.analytic_stt",
                                 description="The analytic approximation-free STT controller on a rect tube: "
                                             "satisfaction, robustness, tube fraction and peak input.")
@@ -461,14 +453,18 @@ def main(argv=None) -> dict:
     p.add_argument("--env", help="environment (default: the config's, or the one whose state the spec names)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--k", type=float, default=100.0, help="gain k (CASES.md: 100)")
+    p.add_argument("--k", type=float, default=100.0, help="gain k (the paper's: 100)")
     p.add_argument("--control-dt", type=float, default=None, help="zero-order hold of the law (default dt/100)")
     p.add_argument("--e-guard", type=float, default=1e-6, help="|e| is clipped to 1 - e_guard")
     p.add_argument("--saturate", action="store_true", help="project u onto the env's input set")
     p.add_argument("--out", help="report JSON")
     p.add_argument("--npz", help="also write trajectories (states, inputs, times) here")
     a = p.parse_args(argv)
-    spec, tube, env_name, dt, overrides, until = load_problem(a.problem, tube_path=a.tube, env_name=a.env)
+    try:
+        spec, tube, env_name, dt, overrides, until = load_problem(a.problem, tube_path=a.tube, env_name=a.env)
+    except (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
     try:
         rep = evaluate(spec, tube, env_name, episodes=a.episodes, seed=a.seed, dt=dt, k=a.k,
                        control_dt=a.control_dt, e_guard=a.e_guard, saturate=a.saturate, until=until,

@@ -1,14 +1,19 @@
 """The time-aware SAC trainer (the paper's Algorithm 1) as one jitted, sharded training chunk.
 
-    trainer = make_train(config, env)          # config: a Config or its SACConfig
+    trainer = make_train(sac_config, env, chunk_iterations=100)
     state = trainer.init(jax.random.PRNGKey(0))
     state, metrics = trainer.train_chunk(state)  # K iterations of Algorithm 1, on device
 
 One iteration steps the ``num_envs`` environments with the stochastic policy (uniform random
 actions during warm-up), inserts the transitions into the ring buffer, auto-resets finished
 environments, then runs ``updates_per_step`` gradient updates (critics, actor, temperature, Polyak
-targets) as a nested ``lax.scan``. ``train_chunk`` is a ``lax.scan`` over K such iterations, jitted
-with its state donated, so nothing syncs to the host inside a chunk.
+targets; ``stt_rl.sac.update``) as a nested ``lax.scan``. ``train_chunk`` is a ``lax.scan`` over K
+such iterations, jitted with its state donated, so nothing syncs to the host inside a chunk.
+
+The trainer knows SAC and the env interface only: the observation is ``[x, t / t_f, extra...]``
+(``features.make_features`` normalizes x), ``env.state_names`` gives n, and an env that holds each
+action for k steps says so in ``env.action_repeat`` (``envs.aids.ActionRepeat``), which the env-step
+counts use.
 
 Reaching the horizon is a truncation, not a terminal state: the target bootstraps with
 ``gamma * V(s')`` unless the environment reports a true termination (``done`` without
@@ -26,7 +31,6 @@ leading axis of every leaf of the TrainState, vmapped inside the chunk.
 from __future__ import annotations
 
 import math
-from functools import partial
 from typing import Any, Callable, NamedTuple
 
 import flax.struct
@@ -38,10 +42,9 @@ from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from . import buffer as rb
-from . import losses
-from envs.wrappers import tube_indices, tube_table  # noqa: F401 (tube_table: re-exported)
-
+from .features import make_features
 from .networks import Actor, TwinCritic, squashed_sample
+from .update import METRICS, Batch, Learner, SACParams, sac_update
 
 AXIS = "data"
 
@@ -65,6 +68,8 @@ class TrainState(flax.struct.PyTreeNode):
 
 
 class Trainer(NamedTuple):
+    """What ``make_train`` returns: the jitted init and chunk, and what callers read around them."""
+
     init: Callable  # (key) -> TrainState
     train_chunk: Callable  # (TrainState) -> (TrainState, metrics dict of [seeds] arrays)
     chunk_iterations: int  # vectorised env steps per chunk
@@ -76,16 +81,18 @@ class Trainer(NamedTuple):
     features: Callable  # obs -> network input
     state_shardings: Any
     num_seeds: int
-    action_repeat: int = 1  # env steps per transition (sac.action_repeat)
+    action_repeat: int = 1  # env steps per transition (env.action_repeat)
 
     def policy(self, actor_params, obs, key=None):
-        """Deterministic (mean) action in [-1, 1], or a sample when ``key`` is given."""
+        """The action in [-1, 1] of the actor `actor_params` at observations `obs`: the mean, or
+        a sample when ``key`` is given."""
         mean, log_std = self.actor.apply(actor_params, self.features(obs))
         if key is None:
             return jnp.tanh(mean)
         return squashed_sample(mean, log_std, jax.random.normal(key, mean.shape))[0]
 
     def seed_params(self, state: TrainState, seed: int = 0):
+        """The actor parameters of seed `seed` of `state` (the leading seed axis dropped)."""
         return jax.tree.map(lambda x: x[seed], state.actor_params)
 
     @property
@@ -99,6 +106,8 @@ class Trainer(NamedTuple):
 
 
 def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
+    """The devices of the "data" axis: the first `requested` (0: the most that divide `num_envs`
+    and `batch_size`)."""
     # jax.devices() spans every process after jax.distributed.initialize(): one global mesh, so
     # the gradient pmean runs over all hosts. On one host it is the local devices.
     devices = jax.devices()
@@ -117,92 +126,22 @@ def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
     return devices[:d]
 
 
-def make_features(cfg, obs_size: int, tube=None, env=None) -> Callable:
-    """Network input from an observation [x, t/t_f]: optional static scaling, optional time.
-
-    With ``cfg.tube_features`` (needs the tube and the env, for its state names, dt and steps) the
-    input also holds, per tube dimension i, the normalized tube error e_i = (x_i - c_i(t)) / h_i(t)
-    (the analytic STT controller's e; |e_i| < 1 inside a rect tube) and the centre's rate
-    c_i'(t) / obs_scale_i, and for each d in ``cfg.tube_lookahead`` the centre's move ahead
-    (c_i(t + d) - c_i(t)) / h_i(t). All are functions of [x, t]: the policy still sees only the
-    state and the time, in coordinates of the tube.
-    """
-    n = obs_size - 1
-    off = np.zeros(n, np.float32) if not cfg.obs_offset else np.asarray(cfg.obs_offset, np.float32)
-    scale = np.ones(n, np.float32) if not cfg.obs_scale else np.asarray(cfg.obs_scale, np.float32)
-    if off.shape != (n,) or scale.shape != (n,):
-        raise ValueError(f"sac.obs_offset/obs_scale must have {n} entries (the physical state)")
-    identity = not cfg.obs_offset and not cfg.obs_scale
-    table = None
-    if getattr(cfg, "tube_features", False):
-        if not cfg.time_aware:
-            raise ValueError("sac.tube_features needs sac.time_aware = true (the tube features carry t)")
-        if tube is None or env is None:
-            raise ValueError("sac.tube_features needs the tube and the env")
-        idx = tube_indices(tube, env.state_names)
-        K = int(env.num_steps)
-        c, h, rate = tube_table(tube, float(env.dt), K)
-        h = np.maximum(h, 1e-6)
-        ahead = []
-        for d in getattr(cfg, "tube_lookahead", ()) or ():
-            if not float(d) > 0:
-                raise ValueError(f"sac.tube_lookahead: each entry is a time ahead in seconds > 0, got {d}")
-            j = np.minimum(np.arange(K + 1) + int(round(float(d) / float(env.dt))), K)
-            ahead.append((c[j] - c) / h)
-        ahead = np.concatenate(ahead, -1) if ahead else np.zeros((K + 1, 0), np.float32)
-        table = (idx, K, c, h, rate / scale[idx], ahead.astype(np.float32))
-    elif getattr(cfg, "tube_lookahead", ()):
-        raise ValueError("sac.tube_lookahead needs sac.tube_features = true")
-
-    def features(obs):
-        x = obs[..., :n]
-        if not identity:
-            x = (x - off) / scale
-        if not cfg.time_aware:
-            return x
-        parts = [x, obs[..., n:]]
-        if table is not None:
-            idx, K, c, h, rate, ahead = table
-            k = jnp.clip(jnp.round(obs[..., n] * K).astype(jnp.int32), 0, K)
-            e = (obs[..., idx] - jnp.asarray(c)[k]) / jnp.asarray(h)[k]
-            parts += [jnp.clip(e, -10.0, 10.0), jnp.asarray(rate)[k]]
-            if ahead.shape[-1]:
-                parts.append(jnp.clip(jnp.asarray(ahead)[k], -10.0, 10.0))
-        return jnp.concatenate(parts, axis=-1)
-
-    return features
-
-
 def _local_slice(x, size: int, axis: int = 0):
     """This device's block of a globally drawn array (along ``axis``)."""
     start = lax.axis_index(AXIS) * size
     return lax.dynamic_slice_in_dim(x, start, size, axis=axis)
 
 
-def make_train(config, env, *, chunk_iterations: int | None = None, devices=None, tube=None) -> Trainer:
-    """Build the SAC trainer for a brax-style ``env`` (no auto-reset; obs = [x, t/t_f]).
-
-    ``chunk_iterations`` is the number of vectorised env steps per ``train_chunk`` call (default:
-    ``run.log_every`` or ``run.eval_every`` of a full Config, divided by ``num_envs`` and
-    ``sac.action_repeat``). ``tube``: the run's tube, for ``sac.tube_features``. With
-    ``sac.action_repeat`` = k > 1 each transition holds its action for k steps of ``env``
-    (``envs.wrappers.ActionRepeat``).
+def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
+    """The SAC trainer of `cfg` (a SACConfig) for a brax-style `env` without auto-reset whose
+    observation is ``[x, t / t_f, extra...]``. `chunk_iterations`: vectorised env steps per
+    ``train_chunk`` call; `devices`: those of the "data" mesh axis (default: ``choose_devices``).
+    With ``env.action_repeat`` = k (``envs.aids.ActionRepeat``) each transition is k env steps.
     """
-    run_cfg = getattr(config, "run", None)
-    cfg = getattr(config, "sac", config)
-    k_rep = getattr(cfg, "action_repeat", 1)
-    if int(k_rep) != k_rep or k_rep < 1:
-        raise ValueError(f"sac.action_repeat must be an integer >= 1, got {k_rep!r}")
-    k_rep = int(k_rep)
-    if k_rep > 1:
-        from envs.wrappers import ActionRepeat
-        env = ActionRepeat(env, k_rep)
-    if chunk_iterations is None:
-        if run_cfg is None:
-            raise ValueError("chunk_iterations is required when config is a SACConfig")
-        every = run_cfg.log_every or run_cfg.eval_every
-        chunk_iterations = max(1, math.ceil(every / (cfg.num_envs * k_rep)))
+    k_rep = int(getattr(env, "action_repeat", 1))
     K = int(chunk_iterations)
+    if K < 1:
+        raise ValueError(f"chunk_iterations must be >= 1, got {chunk_iterations!r}")
     N, B, G, S = cfg.num_envs, cfg.batch_size, cfg.updates_per_step, cfg.num_seeds
     devices = devices if devices is not None else choose_devices(N, B, cfg.num_devices)
     D = len(devices)
@@ -217,7 +156,7 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
     if rows < 2:
         raise ValueError(f"sac.buffer_size={cfg.buffer_size} holds fewer than 2 steps of {N} envs")
     layout = rb.Layout(obs_size, m)
-    features = make_features(cfg, obs_size, tube, env)
+    features = make_features(cfg, len(env.state_names))
     feat_size = int(jax.eval_shape(features, jax.ShapeDtypeStruct((obs_size,), jnp.float32)).shape[-1])
     actor = Actor(m, tuple(cfg.hidden_sizes), cfg.layer_norm)
     critic = TwinCritic(tuple(cfg.hidden_sizes), cfg.layer_norm)
@@ -231,6 +170,7 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
         return tx
 
     actor_tx, critic_tx, alpha_tx = make_opt(), make_opt(), optax.adam(cfg.learning_rate)
+    learner = Learner(actor, critic, actor_tx, critic_tx, alpha_tx, cfg.gamma, cfg.tau, target_entropy)
 
     env_reset = jax.vmap(env.reset)
     env_step = jax.vmap(env.step)
@@ -273,44 +213,13 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
     # ------------------------------------------------------------------ one update (local view)
 
     def update(carry, xs):
-        ap, cp, tp, log_alpha, a_opt, c_opt, al_opt, data = carry
+        params, data = carry
         row, col, eps_pi, eps_next = xs
         obs, act, rew, disc, nobs = layout.unpack(rb.gather(data, row, col))
-        f, nf = features(obs), features(nobs)
-        alpha = jnp.exp(log_alpha)
-
-        y = losses.soft_target(actor, critic, ap, tp, nf, rew, disc, eps_next, alpha, cfg.gamma)
-
-        (c_loss, q_mean), c_grad = jax.value_and_grad(
-            lambda p: losses.critic_loss(critic, p, f, act, y), has_aux=True)(cp)
-        c_grad = lax.pmean(c_grad, AXIS)
-        c_upd, c_opt = critic_tx.update(c_grad, c_opt, cp)
-        cp = optax.apply_updates(cp, c_upd)
-
-        (a_loss, logp), a_grad = jax.value_and_grad(
-            lambda p: losses.actor_loss(actor, critic, p, cp, f, eps_pi, alpha), has_aux=True)(ap)
-        a_grad = lax.pmean(a_grad, AXIS)
-        a_upd, a_opt = actor_tx.update(a_grad, a_opt, ap)
-        ap = optax.apply_updates(ap, a_upd)
-
-        al_loss, al_grad = jax.value_and_grad(losses.alpha_loss)(log_alpha, logp, target_entropy)
-        al_grad = lax.pmean(al_grad, AXIS)
-        al_upd, al_opt = alpha_tx.update(al_grad, al_opt, log_alpha)
-        log_alpha = optax.apply_updates(log_alpha, al_upd)
-
-        tp = jax.tree.map(lambda t, c: t + cfg.tau * (c - t), tp, cp)
-        metrics = dict(
-            critic_loss=c_loss,
-            actor_loss=a_loss,
-            alpha_loss=al_loss,
-            alpha=alpha,
-            q_mean=q_mean,
-            entropy=-jnp.mean(logp),
-        )
-        metrics = lax.pmean(metrics, AXIS)
-        return (ap, cp, tp, log_alpha, a_opt, c_opt, al_opt, data), metrics
-
-    metric_names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
+        batch = Batch(features(obs), act, rew, disc, features(nobs))
+        params, metrics = sac_update(learner, params, batch, eps_pi, eps_next,
+                                     lambda x: lax.pmean(x, AXIS))
+        return (params, data), metrics
 
     def updates_block(ts: TrainState, key):
         k_coord, k_pi, k_next = jax.random.split(key, 3)
@@ -318,17 +227,16 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
         row, col = _local_slice(row, B_l, 1), _local_slice(col, B_l, 1) - lax.axis_index(AXIS) * N_l
         eps_pi = _local_slice(jax.random.normal(k_pi, (G, B, m)), B_l, 1)
         eps_next = _local_slice(jax.random.normal(k_next, (G, B, m)), B_l, 1)
-        carry = (ts.actor_params, ts.critic_params, ts.target_critic_params, ts.log_alpha,
-                 ts.actor_opt, ts.critic_opt, ts.alpha_opt, ts.buffer.data)
-        carry, metrics = lax.scan(update, carry, (row, col, eps_pi, eps_next))
-        ap, cp, tp, log_alpha, a_opt, c_opt, al_opt, _ = carry
-        ts = ts.replace(actor_params=ap, critic_params=cp, target_critic_params=tp,
-                        log_alpha=log_alpha, actor_opt=a_opt, critic_opt=c_opt, alpha_opt=al_opt,
-                        updates=ts.updates + G)
+        params = SACParams(ts.actor_params, ts.critic_params, ts.target_critic_params, ts.log_alpha,
+                           ts.actor_opt, ts.critic_opt, ts.alpha_opt)
+        (p, _), metrics = lax.scan(update, (params, ts.buffer.data), (row, col, eps_pi, eps_next))
+        ts = ts.replace(actor_params=p.actor, critic_params=p.critic, target_critic_params=p.target_critic,
+                        log_alpha=p.log_alpha, actor_opt=p.actor_opt, critic_opt=p.critic_opt,
+                        alpha_opt=p.alpha_opt, updates=ts.updates + G)
         return ts, {k: jnp.mean(v) for k, v in metrics.items()}
 
     def skip_updates(ts: TrainState, key):
-        return ts, {k: jnp.zeros((), jnp.float32) for k in metric_names}
+        return ts, {k: jnp.zeros((), jnp.float32) for k in METRICS}
 
     # ------------------------------------------------------------------ one iteration (local view)
 
@@ -382,7 +290,7 @@ def make_train(config, env, *, chunk_iterations: int | None = None, devices=None
         ts, st = lax.scan(iteration, ts, None, length=K)
         w = st["updated"]
         nw = jnp.maximum(jnp.sum(w), 1.0)
-        out = {k: jnp.sum(st[k] * w) / nw for k in metric_names}
+        out = {k: jnp.sum(st[k] * w) / nw for k in METRICS}
         out["reward_mean"] = jnp.mean(st["reward"])
         out["episodes"] = jnp.sum(st["episodes"])
         out["episode_return"] = jnp.sum(st["return_sum"]) / jnp.maximum(out["episodes"], 1.0)

@@ -1,0 +1,281 @@
+"""Training aids as wrappers: none changes the task (the spec, its monitor, the evaluation starts).
+
+- `TubeStarts`: training episodes that start inside the tube at a random time (reference state
+  initialization).
+- `TubeFeatures`: the observation also carries, per tube dimension, the normalized tube error, the
+  rate of the tube's centre and its move ahead: functions of the state and the time alone, from a
+  table (`feature_table`, `tube_features`) that an exported policy can evaluate too.
+- `TrainingEpisodeLimit`: training episodes end early, as a truncation.
+- `ActionRepeat`: each action is held for k env steps.
+
+`stt_rl.task` composes them into the training env (TubeStarts under the reward, the others above
+the NaN guard); the evaluation env gets only `TubeFeatures`, which the policy reads.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+
+from envs.base import state_indices
+from envs.wrappers import Wrapper, raw_key, select
+
+__all__ = ["TubeStarts", "TubeFeatures", "TrainingEpisodeLimit", "ActionRepeat", "tube_table",
+           "FeatureTable", "feature_table", "tube_features", "feature_step"]
+
+FEATURE_CLIP = 10.0  # |e| and the lookahead are clipped here: far outside the tube they saturate
+
+
+def tube_table(tube: Any, dt: float, num_steps: int):
+    """Per step k = 0..num_steps, at t = k dt: the tube's centre c, half-width h (rect: per
+    dimension; ball: the radius, repeated per dimension) and the centre's rate c' (central
+    differences), float32 arrays [num_steps + 1, d]. `tube`: a Tube; `dt`: seconds per step."""
+    t = np.arange(int(num_steps) + 1, dtype=np.float32) * np.float32(dt)
+    a, b = (np.asarray(v, np.float64) for v in tube.at(jnp.asarray(t)))
+    if tube.shape == "rect":
+        c, h = (a + b) / 2, (b - a) / 2
+    else:
+        c, h = a, np.broadcast_to(b.reshape(-1, 1), a.shape)
+    rate = np.gradient(c, float(dt), axis=0) if num_steps > 0 else np.zeros_like(c)
+    return tuple(np.asarray(v, np.float32) for v in (c, h, rate))
+
+
+class FeatureTable(NamedTuple):
+    """What `tube_features` reads, per step k = 0..num_steps (float32 numpy arrays).
+
+    index: [d] state indices of the tube's variables; centre, half: [K + 1, d] the tube's centre and
+    half-width (>= 1e-6); rate: [K + 1, d] the centre's rate divided by the rate scale; ahead:
+    [K + 1, d L] the centre's move ahead for each of the L lookahead times, over the half-width;
+    dt: seconds per step; num_steps: K.
+    """
+
+    index: np.ndarray
+    centre: np.ndarray
+    half: np.ndarray
+    rate: np.ndarray
+    ahead: np.ndarray
+    dt: float
+    num_steps: int
+
+    @property
+    def size(self) -> int:
+        """Features per state: 2 d + d L."""
+        return 2 * self.index.shape[0] + self.ahead.shape[-1]
+
+
+def feature_table(tube: Any, dt: float, num_steps: int, state_names: Sequence[str],
+                  lookahead: Sequence[float] = (), rate_scale: Sequence[float] | None = None) -> FeatureTable:
+    """The table of `tube_features` for `tube` sampled every `dt` seconds for `num_steps` steps.
+
+    state_names: the env's state, in order (the tube's variables are found in it by name).
+    lookahead: times ahead d > 0 (seconds, rounded to steps, clipped at the horizon) for the
+    centre's move (c(t + d) - c(t)) / h(t). rate_scale: per tube dimension, divides the centre's
+    rate (default 1; the task passes the networks' state scale of those variables).
+    """
+    index = state_indices(tube.variables, state_names)
+    K = int(num_steps)
+    c, h, rate = tube_table(tube, float(dt), K)
+    h = np.maximum(h, 1e-6)
+    scale = np.ones(index.shape[0], np.float32) if rate_scale is None else np.asarray(rate_scale, np.float32)
+    if scale.shape != index.shape:
+        raise ValueError(f"rate_scale must have one entry per tube variable {tuple(tube.variables)}, "
+                         f"got {list(np.atleast_1d(scale))}")
+    ahead = []
+    for d in lookahead:
+        if not float(d) > 0:
+            raise ValueError(f"tube lookahead: each entry is a time ahead in seconds > 0, got {d}")
+        j = np.minimum(np.arange(K + 1) + int(round(float(d) / float(dt))), K)
+        ahead.append((c[j] - c) / h)
+    ahead = np.concatenate(ahead, -1) if ahead else np.zeros((K + 1, 0), np.float32)
+    return FeatureTable(index, c, h, rate / scale, ahead.astype(np.float32), float(dt), K)
+
+
+def feature_step(table: FeatureTable, t):
+    """The table row of time t (seconds): round(t / dt), clipped to [0, num_steps]; jnp int32."""
+    k = jnp.round(jnp.asarray(t, jnp.float32) / np.float32(table.dt)).astype(jnp.int32)
+    return jnp.clip(k, 0, table.num_steps)
+
+
+def tube_features(table: FeatureTable, x, step):
+    """The tube features of states x [..., n] (the env's state order) at steps `step` [...]
+    (int; from a time t in seconds: `feature_step(table, t)`): per tube dimension i, the normalized
+    tube error e_i = (x_i - c_i) / h_i (the analytic STT controller's e; |e_i| < 1 inside a rect
+    tube), the centre's rate c_i' / rate_scale_i, then the centre's move ahead for each lookahead
+    time; e and the move ahead clipped to +-10. Returns [..., table.size]; jax and numpy only, so
+    an exported policy computes the same numbers from (x, t)."""
+    k = jnp.clip(step, 0, table.num_steps)
+    e = (x[..., table.index] - jnp.asarray(table.centre)[k]) / jnp.asarray(table.half)[k]
+    parts = [jnp.clip(e, -FEATURE_CLIP, FEATURE_CLIP), jnp.asarray(table.rate)[k]]
+    if table.ahead.shape[-1]:
+        parts.append(jnp.clip(jnp.asarray(table.ahead)[k], -FEATURE_CLIP, FEATURE_CLIP))
+    return jnp.concatenate(parts, axis=-1)
+
+
+class TubeFeatures(Wrapper):
+    """Appends `tube_features` of the state at the step's time to the observation:
+    obs = [x, t / t_f, e, c' / scale, ahead]. `tube`, `lookahead`, `rate_scale`: as in
+    `feature_table`. Sits above the NaN guard, so it reads the repaired (finite) state."""
+
+    def __init__(self, env: Env, tube: Any, lookahead: Sequence[float] = (),
+                 rate_scale: Sequence[float] | None = None):
+        super().__init__(env)
+        self.table = feature_table(tube, env.dt, env.num_steps, env.state_names, lookahead, rate_scale)
+        self._n = len(env.state_names)
+
+    def _augment(self, state: State) -> State:
+        x = state.obs[..., :self._n]
+        # Under vmap a step shared by the batch (0 after every reset) gives one table row for all
+        # environments, and XLA divides by a shared row as a multiply by its reciprocal, which
+        # rounds differently. A step that depends on the state (it is 0 where x is NaN, whose
+        # features are NaN anyway) keeps one row per environment: the same division everywhere.
+        step = jnp.where(jnp.isnan(x[..., 0]), 0, state.info["step"])
+        f = tube_features(self.table, x, step)
+        return state.replace(obs=jnp.concatenate([state.obs, f.astype(state.obs.dtype)], axis=-1))
+
+    def reset(self, rng):
+        return self._augment(self.env.reset(rng))
+
+    def step(self, state, action):
+        # The wrapped env gets its own observation back (the NaN guard below selects between it
+        # and the stepped one, which must have its width).
+        inner = state.replace(obs=state.obs[..., :self.env.observation_size])
+        return self._augment(self.env.step(inner, action))
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size + self.table.size
+
+
+class TubeStarts(Wrapper):
+    """Training starts along the tube: reference state initialization (Peng et al., DeepMimic 2018).
+
+    With probability `prob` a reset starts the episode at a random step k0 in [1, num_steps - 1]
+    (so at t0 = k0 dt, shorter by k0 steps) with the tube's variables drawn uniformly inside the
+    tube at t0, shrunk about its centre by `shrink` (rect: the box's half-widths; ball: the
+    radius); the other state variables keep their draw from the initial set. Otherwise the reset is
+    the usual one (k0 = 0, x0 in the initial set). Every trajectory that stays in the tube satisfies
+    the spec, so these are states a satisfying run passes through: the agent sees the late phases
+    of the task from the first episodes on, instead of only after it has learnt the early ones.
+    With `rates`, the rate of each tube variable v (the state variable named v_dot, e.g. the
+    cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
+    state initialization sets the whole state: a pendulum started half-way up its swing then has
+    the swing's speed. `window` = (a, b) seconds draws t0 in [a, b] instead of over the whole
+    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the
+    initial set. Wraps the physical env (below the reward); the state pytree is unchanged.
+    """
+
+    def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False,
+                 window: Sequence[float] = ()):
+        super().__init__(env)
+        if not 0.0 <= float(prob) <= 1.0:
+            raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
+        if not 0.0 <= float(shrink) <= 1.0:
+            raise ValueError(f"tube_starts_shrink must be in [0, 1], got {shrink}")
+        names = tuple(env.state_names)
+        self._idx = state_indices(tube.variables, names)
+        self.tube, self.prob, self.shrink = tube, float(prob), float(shrink)
+        K = int(env.num_steps)  # starts at k0 <= K - 1
+        c, h, rate = tube_table(tube, env.dt, K)
+        self._centre, self._half = c[:K], h[:K]
+        self._k_range = (1, max(K, 2))  # k0 in [lo, hi)
+        if len(window):
+            if len(window) != 2 or not 0.0 <= float(window[0]) < float(window[1]):
+                raise ValueError(f"tube_starts_window must be [a, b] seconds with 0 <= a < b, got {list(window)}")
+            lo = max(1, int(math.ceil(float(window[0]) / float(env.dt) - 1e-9)))
+            hi = min(K - 1, int(math.floor(float(window[1]) / float(env.dt) + 1e-9)))
+            if hi < lo:
+                raise ValueError(f"tube_starts_window {list(window)} holds no step in [dt, t_f - dt]")
+            self._k_range = (lo, hi + 1)
+        dims = [i for i, v in enumerate(tube.variables) if f"{v}_dot" in names]
+        if rates and not dims:
+            raise ValueError(f"tube_starts_rates: the state {names} has no rate variable (named v_dot) "
+                             f"of the tube's variables {tuple(tube.variables)}")
+        rate_names = [f"{tube.variables[i]}_dot" for i in dims] if rates else []
+        self._rate_idx = state_indices(rate_names, names)
+        self._rate = rate[:K][:, dims] if rates else np.zeros((K, 0), np.float32)
+
+    def reset(self, rng):
+        rng = raw_key(rng)
+        rng, k_use, k_step, k_x = jax.random.split(rng, 4)
+        state = self.env.reset(rng)
+        K = self._centre.shape[0]
+        k0 = jax.random.randint(k_step, (), *self._k_range)
+        use = (jax.random.uniform(k_use) < self.prob) & (K > 1)
+        c, h = jnp.asarray(self._centre)[k0], jnp.asarray(self._half)[k0]
+        d = self._idx.shape[0]
+        if self.tube.shape == "rect":
+            z = c + self.shrink * h * jax.random.uniform(k_x, (d,), jnp.float32, -1.0, 1.0)
+        else:  # uniform in the ball of radius shrink * r(t0)
+            k_dir, k_rad = jax.random.split(k_x)
+            v = jax.random.normal(k_dir, (d,), jnp.float32)
+            v = v / jnp.maximum(jnp.linalg.norm(v), 1e-12)
+            z = c + self.shrink * h * jax.random.uniform(k_rad) ** (1.0 / d) * v
+        x = state.obs.at[self._idx].set(z)
+        if self._rate_idx.size:
+            x = x.at[self._rate_idx].set(jnp.asarray(self._rate)[k0])
+        started = self.env.replace_physical_state(state, x)
+        info = dict(started.info)
+        info["step"] = k0.astype(state.info["step"].dtype)
+        started = started.replace(info=info)
+        return select(use, started, state)
+
+
+class TrainingEpisodeLimit(Wrapper):
+    """Ends an episode after `max_steps` steps of its own (from its start, wherever in time that
+    is) as a truncation: done = 1, info["truncation"] = 1, so the trainer bootstraps from V(x, t)
+    there (partial-episode bootstrapping, Pardo et al. 2018). With the time in the observation the
+    values are still those of the full-horizon task; the episodes are only shorter, so with
+    `TubeStarts` the agent sees many more start times and far less of a failed episode's tail.
+    """
+
+    def __init__(self, env: Env, max_steps: int):
+        super().__init__(env)
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"training episode limit must be an integer >= 1 steps, got {max_steps!r}")
+        self.max_steps = int(max_steps)
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["age"] = jnp.zeros((), jnp.int32)
+        return state
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        age = state.info["age"] + 1
+        cut = (age >= self.max_steps) & (new.done <= 0)
+        info = dict(new.info)
+        info["age"] = age
+        info["truncation"] = jnp.where(cut, 1.0, new.info["truncation"]).astype(new.reward.dtype)
+        return new.replace(done=jnp.where(cut, jnp.ones_like(new.done), new.done), info=info)
+
+
+class ActionRepeat(Wrapper):
+    """Holds each action for `repeat` env steps: a controller with sampling period repeat * dt.
+
+    One `step` takes `repeat` steps of the wrapped env with the same action and returns the last
+    state, with the rewards of the steps summed. After a step that ends the episode (done) the
+    remaining ones are skipped: the state, done and truncation are those of that step. The signal
+    the STL monitor judges is still the wrapped env's, sampled every dt (the evaluator holds the
+    action the same way, `stt_rl.evaluator.rollout(action_repeat=...)`). The trainer reads
+    `env.action_repeat` to count env steps.
+    """
+
+    def __init__(self, env: Env, repeat: int):
+        super().__init__(env)
+        if int(repeat) != repeat or repeat < 1:
+            raise ValueError(f"action repeat must be an integer >= 1, got {repeat!r}")
+        self.action_repeat = int(repeat)
+
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        total, ended = new.reward, new.done > 0
+        for _ in range(self.action_repeat - 1):  # unrolled: XLA fuses the steps
+            nxt = self.env.step(new, action)
+            total = total + jnp.where(ended, 0.0, nxt.reward).astype(total.dtype)
+            new = select(ended, new, nxt)
+            ended = ended | (nxt.done > 0)
+        return new.replace(reward=total)
