@@ -137,16 +137,19 @@ class TubeFeatures(Wrapper):
         return state.replace(obs=jnp.concatenate([state.obs, f.astype(state.obs.dtype)], axis=-1))
 
     def reset(self, rng):
+        """The wrapped reset(rng), its observation with the tube features at its start step."""
         return self._augment(self.env.reset(rng))
 
     def step(self, state, action):
         # The wrapped env gets its own observation back (the NaN guard below selects between it
         # and the stepped one, which must have its width).
+        """The wrapped step(state, action) (on the wrapped observation), its features appended."""
         inner = state.replace(obs=state.obs[..., :self.env.observation_size])
         return self._augment(self.env.step(inner, action))
 
     @property
     def observation_size(self) -> int:
+        """The wrapped observation size plus the table's features."""
         return self.env.observation_size + self.table.size
 
 
@@ -199,6 +202,7 @@ class TubeStarts(Wrapper):
         self._rate = rate[:K][:, dims] if rates else np.zeros((K, 0), np.float32)
 
     def reset(self, rng):
+        """A reset from rng: with probability prob at a random step inside the tube, else the wrapped one."""
         rng = raw_key(rng)
         rng, k_use, k_step, k_x = jax.random.split(rng, 4)
         state = self.env.reset(rng)
@@ -239,11 +243,13 @@ class TrainingEpisodeLimit(Wrapper):
         self.max_steps = int(max_steps)
 
     def reset(self, rng):
+        """The wrapped reset(rng) with the episode's age (info['age']) at 0."""
         state = self.env.reset(rng)
         state.info["age"] = jnp.zeros((), jnp.int32)
         return state
 
     def step(self, state, action):
+        """The wrapped step(state, action), truncated when the episode's age reaches max_steps."""
         new = self.env.step(state, action)
         age = state.info["age"] + 1
         cut = (age >= self.max_steps) & (new.done <= 0)
@@ -271,6 +277,7 @@ class ActionRepeat(Wrapper):
         self.action_repeat = int(repeat)
 
     def step(self, state, action):
+        """`repeat` wrapped steps of `state` with `action` held, their rewards summed."""
         new = self.env.step(state, action)
         total, ended = new.reward, new.done > 0
         for _ in range(self.action_repeat - 1):  # unrolled: XLA fuses the steps

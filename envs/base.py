@@ -72,15 +72,19 @@ class DynamicsEnv(Env):
 
     # -- what a backend provides -------------------------------------------------------------
     def init_pipeline(self, x0: Array):
+        """The backend's pipeline state for the physical state x0."""
         raise NotImplementedError
 
     def pipeline_step(self, pipeline_state, u: Array):
+        """The backend's pipeline state after one step of dt with the physical input u held."""
         raise NotImplementedError
 
     def physical_state(self, pipeline_state) -> Array:
+        """The physical state x [n] of a pipeline state."""
         raise NotImplementedError
 
     def with_physical_state(self, pipeline_state, x: Array):
+        """The pipeline state with its physical state set to x."""
         raise NotImplementedError
 
     # -- brax Env ----------------------------------------------------------------------------
@@ -91,6 +95,7 @@ class DynamicsEnv(Env):
 
     @property
     def n_state(self) -> int:
+        """n, the length of the physical state."""
         return len(self.state_names)
 
     @property
@@ -99,9 +104,11 @@ class DynamicsEnv(Env):
         return int(round(self.horizon / self.dt))
 
     def sample_initial(self, rng: Array) -> Array:
+        """x0 drawn uniformly from the initial box with key rng."""
         return jax.random.uniform(rng, (self.n_state,), jnp.float32, self._init_lo, self._init_hi)
 
     def reset(self, rng: Array) -> State:
+        """A state at step 0 with x0 from the initial box, drawn from rng (the episode keeps the rest of it)."""
         if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key):
             rng = jax.random.key_data(rng)  # raw keys select cleanly under jnp.where
         rng, key = jax.random.split(rng)
@@ -117,6 +124,7 @@ class DynamicsEnv(Env):
                      metrics={}, info=info)
 
     def step(self, state: State, action: Array) -> State:
+        """One step of dt from `state` with `action` in [-1, 1]^m mapped onto the input set."""
         u = self.input_set.to_physical(action)
         ps = self.pipeline_step(state.pipeline_state, u)
         info = dict(state.info)
@@ -133,14 +141,17 @@ class DynamicsEnv(Env):
 
     @property
     def observation_size(self) -> int:
+        """n: the observation is the physical state."""
         return self.n_state
 
     @property
     def action_size(self) -> int:
+        """m, the input dimension."""
         return self.input_set.dim
 
     @property
     def backend(self) -> str:
+        """'analytic' or 'mjx'."""
         return self._backend
 
 
@@ -160,16 +171,20 @@ class AnalyticEnv(DynamicsEnv):
         return self._flow(x, u)
 
     def reset(self, rng: Array) -> State:
+        """The DynamicsEnv reset(rng) without a pipeline state (x lives in obs)."""
         state = super().reset(rng)
         return state.replace(pipeline_state=None)
 
     def init_pipeline(self, x0):
+        """x0 itself (the analytic state is the physical state)."""
         return x0
 
     def physical_state(self, x):
+        """x itself."""
         return x
 
     def step(self, state: State, action: Array) -> State:
+        """One step of the flow from `state` with `action` in [-1, 1]^m mapped onto the input set."""
         u = self.input_set.to_physical(action)
         x = self._flow(state.obs[..., :self.n_state], u)
         if jax.default_backend() == "cpu":
@@ -184,6 +199,7 @@ class AnalyticEnv(DynamicsEnv):
         return state.replace(obs=x, reward=zero, done=zero, info=info)
 
     def replace_physical_state(self, state: State, x: Array) -> State:
+        """`state` with its physical state (obs) set to x."""
         return state.replace(obs=x)
 
 

@@ -74,13 +74,16 @@ class TimeAugmentation(Wrapper):
         return state.replace(obs=jnp.concatenate([state.obs, tau[..., None]], axis=-1))
 
     def reset(self, rng):
+        """The wrapped reset(rng), t / t_f appended to its observation."""
         return self._augment(self.env.reset(rng))
 
     def step(self, state, action):
+        """The wrapped step(state, action), t / t_f appended to its observation."""
         return self._augment(self.env.step(state, action))
 
     @property
     def observation_size(self) -> int:
+        """The wrapped observation size plus one (the time)."""
         return self.env.observation_size + 1
 
 
@@ -145,6 +148,7 @@ class TubeReward(Wrapper):
         return self._gains * (radius - jnp.sqrt(functools.reduce(jnp.add, sq)))
 
     def step(self, state, action):
+        """The wrapped step(state, action), its reward plus the tube reward (module doc)."""
         new = self.env.step(state, action)
         scored = new if self.at == "next" else state
         r = self.tube_reward(scored.obs, scored.info["step"])
@@ -160,14 +164,17 @@ class EpisodeLength(Wrapper):
 
     @property
     def num_steps(self) -> int:
+        """Steps of an episode: the truncation step."""
         return self._num_steps
 
     def reset(self, rng):
+        """The wrapped reset(rng) with info['truncation'] = 0."""
         state = self.env.reset(rng)
         state.info["truncation"] = jnp.zeros_like(state.reward)
         return state
 
     def step(self, state, action):
+        """The wrapped step(state, action), done and truncated at num_steps."""
         new = self.env.step(state, action)
         at_end = new.info["step"] >= self._num_steps
         trunc = jnp.where(at_end, 1.0 - new.done, 0.0).astype(new.reward.dtype)
@@ -190,11 +197,13 @@ class NonFiniteGuard(Wrapper):
         self.nonfinite_reward = float(nonfinite_reward)
 
     def reset(self, rng):
+        """The wrapped reset(rng) with metrics['nonfinite'] = 0."""
         state = self.env.reset(rng)
         state.metrics["nonfinite"] = jnp.zeros_like(state.reward)
         return state
 
     def step(self, state, action):
+        """The wrapped step(state, action), undone and ended where the observation is not finite."""
         new = self.env.step(state, action)
         # One sum is non-finite iff some entry is (barring float32 overflow of the sum itself).
         # The reward is not part of the test: it is finite whenever the state is (the tube is
@@ -231,6 +240,7 @@ class AutoReset(Wrapper):
     """
 
     def reset(self, rng):
+        """The wrapped reset(rng) with info['final_obs'] its observation."""
         state = self.env.reset(rng)
         state.info["final_obs"] = state.obs
         return state
@@ -244,6 +254,7 @@ class AutoReset(Wrapper):
                            obs=select(done, fresh.obs, new.obs), info=info)
 
     def step(self, state, action):
+        """The wrapped step(state, action), an ended episode replaced by a fresh reset."""
         new = self.env.step(state, action)
         done = new.done > 0
         if done.ndim == 0:
@@ -277,6 +288,7 @@ class Disturbance(Wrapper):
             raise ValueError(f"disturbance bounds must be >= 0, got {self.bound}")
 
     def step(self, state, action):
+        """The wrapped step(state, action), the disturbance w added to the new state."""
         new = self.env.step(state, action)
         rng, key = jax.random.split(new.info["rng"])
         w = jax.random.uniform(key, new.obs.shape, jnp.float32, -self.bound, self.bound)
@@ -287,6 +299,7 @@ class Disturbance(Wrapper):
         return new.replace(info=info)
 
     def reset(self, rng):
+        """The wrapped reset(rng) with info['disturbance'] = 0."""
         state = self.env.reset(rng)
         state.info["disturbance"] = jnp.zeros_like(state.obs)
         return state
@@ -300,9 +313,11 @@ class Vmap(Wrapper):
         self.num_envs = int(num_envs)
 
     def reset(self, rng):
+        """num_envs resets: from one key `rng` split, or from a [num_envs] batch of keys."""
         rng = raw_key(rng)
         keys = jax.random.split(rng, self.num_envs) if rng.ndim == 1 else rng
         return jax.vmap(self.env.reset)(keys)
 
     def step(self, state, action):
+        """The wrapped step vmapped over a batch of states and [num_envs, m] actions."""
         return jax.vmap(self.env.step)(state, action)

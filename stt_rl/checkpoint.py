@@ -55,6 +55,7 @@ class Checkpointer:
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state, meta: dict | None = None) -> None:
+        """Write checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score added), then prune."""
         meta = dict(meta or {})
         meta["score"] = score(meta)
         meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
@@ -79,9 +80,11 @@ class Checkpointer:
                 self.manager.delete(s)
 
     def steps(self):
+        """The steps of the checkpoints on disk."""
         return list(self.manager.all_steps())
 
     def latest_step(self):
+        """The newest step on disk, or None."""
         return self.manager.latest_step()
 
     def best_step(self):
@@ -95,6 +98,7 @@ class Checkpointer:
         return best
 
     def meta(self, step: int) -> dict:
+        """The meta dict saved with checkpoint `step`."""
         r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
         return dict(r["meta"])
 
@@ -126,4 +130,5 @@ class Checkpointer:
         return jax.tree.unflatten(treedef, restored), int(step)
 
     def close(self):
+        """Release orbax's manager."""
         self.manager.close()

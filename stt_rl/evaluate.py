@@ -22,8 +22,6 @@ from stt_rl import plot
 from stt_rl import task as task_mod
 from stt_rl.config import ConfigError
 from stt_rl.evaluator import input_ratio, make_evaluator, rollout, summarize, tube_inside  # noqa: F401
-from stt_rl.stl import SpecError
-from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["evaluate_run", "main", "make_evaluator", "rollout", "tube_inside", "input_ratio", "summarize"]
 
@@ -132,14 +130,8 @@ def main(argv=None) -> int:
         task_mod.use_compile_cache(cfg.run.compile_cache, a.compile_cache)
         s = evaluate_run(a.run_dir, episodes=a.episodes, out=a.out, checkpoint=a.checkpoint,
                          seed=a.seed, figures=not a.no_figures)
-    except ConfigError as e:
-        print(f"config error: {e}", file=sys.stderr)
-        return 2
-    except SpecError as e:
-        print(f"spec error: {e}", file=sys.stderr)
-        return 2
-    except (TubeInfeasibleError, TubeTimeoutError) as e:
-        print(f"tube error: {e}", file=sys.stderr)
+    except task_mod.USER_ERRORS as e:
+        print(task_mod.error_line(e), file=sys.stderr)
         return 2
     print(f"satisfaction {100 * s['satisfaction']:.1f}% over {s['episodes']} rollouts, "
           f"robustness mean {s['robustness_mean']:.4g} (min {s['robustness_min']:.4g}), "

@@ -148,9 +148,11 @@ class FunnelReward(Wrapper):
         return jnp.minimum(rho, self.rho_max) - gamma_lower(t, self.g0, self.ginf, self.rate)
 
     def reset(self, rng):
+        """The wrapped reset(rng)."""
         return self.env.reset(rng)
 
     def step(self, state, action):
+        """The wrapped step(state, action) with the funnel reward of the new state."""
         s = self.env.step(state, action)
         return s.replace(reward=self._reward(s).astype(jnp.float32))
 
@@ -166,11 +168,13 @@ class SparseRobustness(Wrapper):
         self.T = int(getattr(env, "num_steps", round(env.horizon / env.dt)))
 
     def reset(self, rng):
+        """The wrapped reset(rng), the history holding x0."""
         s = self.env.reset(rng)
         h = jnp.zeros((self.T + 1, len(self.idx)), jnp.float32).at[0].set(s.obs[..., self.idx])
         return s.replace(info={**s.info, "history": h})
 
     def step(self, state, action):
+        """The wrapped step(state, action): the history grows; the reward is the robustness at the last step."""
         s = self.env.step(state, action)
         k = jnp.clip(s.info["step"], 0, self.T)
         h = state.info["history"].at[k].set(s.obs[..., self.idx])
@@ -193,9 +197,11 @@ class Scaled(Wrapper):
         self.floor = None if floor is None else float(floor)
 
     def reset(self, rng):
+        """The wrapped reset(rng)."""
         return self.env.reset(rng)
 
     def step(self, state, action):
+        """The wrapped step(state, action) with its reward scaled and floored."""
         s = self.env.step(state, action)
         r = s.reward * self.scale
         if self.floor is not None:

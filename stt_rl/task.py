@@ -44,10 +44,13 @@ from stt_rl import config as config_mod
 from stt_rl import reward, sac, stl, tubes
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
+from stt_rl.stl import SpecError
+from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["Task", "load_config", "validate", "spec_of", "env_config", "tube_settings", "tube_of",
            "make_env", "build_task", "chunk_iterations", "build_trainer", "build_evaluator",
-           "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE"]
+           "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE",
+           "USER_ERRORS", "error_line"]
 
 TUBE_FILE = "tube.json"
 RUN_FILE = "run.json"
@@ -56,6 +59,16 @@ SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k != "path"
 _RUN_OWNED = {"tube": "the tube is [tube]", "reward_gains": "set reward.gains",
               "auto_reset": "the trainer resets finished episodes itself",
               "time_feature": "the time-aware observation is part of every run"}
+
+
+# What a user's input can cause while a run is built: the CLIs print error_line(e) and exit 2.
+USER_ERRORS = (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError)
+
+
+def error_line(e: BaseException) -> str:
+    """The one-line message of a user error `e` (one of USER_ERRORS), with its kind first."""
+    kind = "spec" if isinstance(e, SpecError) else "tube" if isinstance(e, USER_ERRORS[2:]) else "config"
+    return f"{kind} error: {e}"
 
 
 class Task(NamedTuple):

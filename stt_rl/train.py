@@ -37,8 +37,6 @@ from stt_rl import plot
 from stt_rl import task as task_mod
 from stt_rl.evaluate import evaluate_run
 from stt_rl.evaluator import summarize
-from stt_rl.stl import SpecError
-from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["train", "main", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS"]
 
@@ -289,14 +287,8 @@ def main(argv=None) -> int:
         result = train(cfg, run_dir, resume=bool(a.resume))
         if not a.no_eval and jax.process_index() == 0:
             s = evaluate_run(run_dir, figures=cfg.run.figures)
-    except config_mod.ConfigError as e:
-        print(f"config error: {e}", file=sys.stderr)
-        return 2
-    except SpecError as e:
-        print(f"spec error: {e}", file=sys.stderr)
-        return 2
-    except (TubeInfeasibleError, TubeTimeoutError) as e:
-        print(f"tube error: {e}", file=sys.stderr)
+    except task_mod.USER_ERRORS as e:
+        print(task_mod.error_line(e), file=sys.stderr)
         return 2
     if not a.no_eval and jax.process_index() == 0:
         try:

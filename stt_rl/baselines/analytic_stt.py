@@ -55,8 +55,6 @@ from stt_rl import task as task_mod
 from stt_rl.config import Config, ConfigError, SpecConfig
 from stt_rl.config_io import read_toml
 from stt_rl.evaluator import tube_inside
-from stt_rl.stl import SpecError
-from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["NotApplicableError", "AnalyticSTT", "controller", "check_applicable", "rollout",
            "evaluate", "summarize", "load_problem", "main", "NOT_APPLICABLE"]
@@ -462,8 +460,8 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     try:
         spec, tube, env_name, dt, overrides, until = load_problem(a.problem, tube_path=a.tube, env_name=a.env)
-    except (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except task_mod.USER_ERRORS as e:
+        print(task_mod.error_line(e), file=sys.stderr)
         raise SystemExit(2)
     try:
         rep = evaluate(spec, tube, env_name, episodes=a.episodes, seed=a.seed, dt=dt, k=a.k,

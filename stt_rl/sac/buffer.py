@@ -28,14 +28,17 @@ class Layout(NamedTuple):
 
     @property
     def features(self) -> int:
+        """Floats per packed transition: obs, action, reward, discount, next obs."""
         return 2 * self.obs_size + self.action_size + 2
 
     def pack(self, obs, action, reward, discount, next_obs):
+        """One packed row [..., features] of obs, action, reward, discount and next_obs."""
         return jnp.concatenate(
             [obs, action, reward[..., None], discount[..., None], next_obs], axis=-1
         ).astype(jnp.float32)
 
     def unpack(self, x):
+        """(obs, action, reward, discount, next_obs) of packed rows x."""
         o, a = self.obs_size, self.action_size
         return (
             x[..., :o],
@@ -47,12 +50,15 @@ class Layout(NamedTuple):
 
 
 class Buffer(NamedTuple):
+    """The ring buffer's arrays (a pytree): the packed rows, the next row, the rows filled."""
+
     data: jax.Array  # [rows, envs, features]
     position: jax.Array  # int32: the next row to write
     filled: jax.Array  # int32: rows holding data (<= rows)
 
 
 def init(rows: int, num_envs: int, features: int) -> Buffer:
+    """An empty buffer of `rows` x `num_envs` transitions of `features` floats."""
     return Buffer(
         jnp.zeros((rows, num_envs, features), jnp.float32),
         jnp.zeros((), jnp.int32),

@@ -19,6 +19,8 @@ from brax.envs.base import Env, State
 
 
 class BandTracking(Env):
+    """x' = u in a band around amp sin(freq t) (module doc); `steps` of `dt`, |u| <= u_max."""
+
     state_names = ("x",)
 
     def __init__(self, dt=0.1, steps=40, amp=1.5, freq=0.5, half_width=0.3, u_max=1.0, x0=0.2):
@@ -63,6 +65,8 @@ class BandTracking(Env):
 
 
 class Unicycle(Env):
+    """The unicycle with the exact flow, reward -distance to a moving point (module doc)."""
+
     state_names = ("x", "y", "theta")
 
     def __init__(self, dt=0.1, steps=350, u_max=15.0):

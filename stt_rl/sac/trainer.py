@@ -97,6 +97,7 @@ class Trainer(NamedTuple):
 
     @property
     def transitions_per_chunk(self) -> int:
+        """Transitions per chunk: chunk_iterations x num_envs."""
         return self.chunk_iterations * self.config.num_envs
 
     @property
