@@ -10,7 +10,7 @@ Requirements (the [h2h] extra): ``pip install torch==2.13.0 stable-baselines3 gy
 SB3 gets exactly our task: the env is ``stt_rl.task.build_task(config)``'s training env -- the
 same dynamics, tube (loaded or synthesized as our run does), tube reward, time-augmented
 observation, horizon, initial set and training aids (``aids.tube_starts``, ``aids.tube_features``)
--- behind a gymnasium wrapper (`SttGymEnv`), and the network sees the same features as ours
+-- behind a gymnasium wrapper (`stt_rl.gym.GymEnv`), and the network sees the same features as ours
 (``sac.obs_offset``/``obs_scale`` and t/t_f, via ``stt_rl.sac.make_features``).
 Its SAC takes the config's network widths, learning rate, gamma, tau, batch size, buffer size,
 learning starts and initial temperature; the rest is SB3's usual SAC (one env, one gradient step
@@ -49,6 +49,14 @@ QUICK_CONFIG = "experiments/quickstart.toml"
 DEFAULT_BUDGET_S = 600.0
 
 
+def make_gym_env(task_env, features, seed: int = 0):
+    """The gymnasium wrapper of our env, now in the package: ``stt_rl.gym.make_gym_env``."""
+    _gym()
+    from stt_rl.gym import make_gym_env as make  # stt_rl.gym imports gymnasium, an optional extra
+
+    return make(task_env, features, seed)
+
+
 def _gym():
     try:
         import gymnasium
@@ -58,56 +66,6 @@ def _gym():
         raise SystemExit(f"sb3_head_to_head needs torch, stable-baselines3 and gymnasium: "
                          f"pip install torch==2.13.0 stable-baselines3 gymnasium ({e})")
     return gymnasium, stable_baselines3, torch
-
-
-def make_gym_env(task_env, features, seed: int = 0):
-    """A gymnasium.Env over one of our (jax, brax-style) envs: one jitted reset and step each."""
-    import jax
-    import jax.numpy as jnp
-
-    gymnasium, _, _ = _gym()
-    from gymnasium import spaces
-
-    reset = jax.jit(lambda key: (lambda s: (s, features(s.obs)))(task_env.reset(key)))
-
-    def _step(state, action):
-        s = task_env.step(state, action)
-        trunc = s.info.get("truncation", jnp.zeros_like(s.done))
-        return s, features(s.obs), s.reward, s.done, trunc
-
-    step = jax.jit(_step)
-    obs_dim = int(jax.eval_shape(features, jnp.zeros((task_env.observation_size,), jnp.float32)).shape[-1])
-    act_dim = int(task_env.action_size)
-
-    class SttGymEnv(gymnasium.Env):
-        """Our env as gymnasium sees it: Box(-1, 1) actions (mapped onto the physical input set by
-        the env), observations = the network features of [x, t/t_f], the tube reward. The episode
-        ends at the horizon (truncated) or on a non-finite state (terminated)."""
-
-        metadata = {"render_modes": []}
-
-        def __init__(self):
-            self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
-            self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
-            self._key = jax.random.PRNGKey(seed)
-            self._state = None
-
-        def reset(self, *, seed=None, options=None):
-            super().reset(seed=seed)
-            if seed is not None:
-                self._key = jax.random.PRNGKey(seed)
-            self._key, k = jax.random.split(self._key)
-            self._state, obs = reset(k)
-            return np.asarray(obs), {}
-
-        def step(self, action):
-            self._state, obs, r, done, trunc = step(self._state, jnp.asarray(action, jnp.float32))
-            obs, r, done, trunc = jax.device_get((obs, r, done, trunc))
-            truncated = bool(trunc > 0)
-            terminated = bool(done > 0) and not truncated
-            return np.asarray(obs), float(r), terminated, truncated, {}
-
-    return SttGymEnv
 
 
 def jax_policy_from_sb3(model, features):
