@@ -5,7 +5,8 @@ and from random points of it.
 
     python -m benchmarks.spec_suite.check_feasible                  # every spec with a reference
     python -m benchmarks.spec_suite.check_feasible --only cartpole_fast_swingup_until --samples 1024
-    python -m benchmarks.spec_suite.check_feasible --out /tmp/feasible.json
+    python -m benchmarks.spec_suite.check_feasible --out /tmp/feasible.json --conjuncts
+    python -m benchmarks.spec_suite.check_feasible --input-scale 0.7   # with 70% of each input limit
 
 A spec passes when every rollout satisfies it with robustness >= --min-margin; the exit status is
 1 if one does not. Peak input is reported as a fraction of the limit (the box's per-axis bound for
@@ -91,7 +92,7 @@ REFERENCES: dict[str, Reference] = {
     # ------------------------------------------------------------------ cart-pole: x after the swing-up
     "cartpole_swingup_and_persist": Reference((0.0, 12.0), (0.0, 0.0)),
     "cartpole_narrow_track_release": Reference((0.0, 5.0, 10.0, 16.0), (0.0, 0.0, 3.0, 3.0)),
-    "cartpole_fast_swingup_until": Reference((0.0, 3.5, 6.5, 8.5, 12.5, 15.0),
+    "cartpole_fast_swingup_until": Reference((0.0, 3.0, 6.5, 8.5, 12.5, 15.0),
                                              (0.0, 0.0, 2.5, 2.5, -2.5, -2.5)),
     "cartpole_upright_either_side": Reference((0.0, 0.5, 4.0, 7.5, 11.0, 14.0),
                                               (0.0, 0.0, 2.0, 2.0, 0.0, 0.0), {"upright": True}),
@@ -134,23 +135,23 @@ def initial_samples(spec, state_names: Sequence[str], n: int, seed: int = 0) -> 
     return np.concatenate([corners, rest], 0)
 
 
-def _policy(env_name: str, ref: Reference, env):
+def _policy(env_name: str, ref: Reference, env, scale: float = 1.0):
     from benchmarks.spec_suite import controllers as C
 
     if env_name == "turtlebot":
         cfg = env.input_set
-        return C.unicycle_tracker(ref.times, np.array(ref.points), v_max=cfg.high[0], omega_max=cfg.high[1],
-                                  dt=env.dt)
+        return C.unicycle_tracker(ref.times, np.array(ref.points), v_max=scale * cfg.high[0],
+                                  omega_max=scale * cfg.high[1], dt=env.dt)
     if env_name == "spacecraft":
         import envs
         c = envs.config("spacecraft")
-        return C.spacecraft_tracker(ref.times, np.array(ref.points), J=c.J, u_max=c.u_max)
+        return C.spacecraft_tracker(ref.times, np.array(ref.points), J=c.J, u_max=scale * c.u_max)
     if env_name == "cartpole":
         import envs
         c = envs.config("cartpole")
         K = C.cartpole_lqr_gain(env.flow, env.dt)
         opts = {"pump_gain": 5.0, "track_gain": (15.0, 6.0), **ref.options}
-        return C.cartpole_controller(ref.times, np.array(ref.points), K, f_max=c.f_max, g=c.g, m_c=c.m_c,
+        return C.cartpole_controller(ref.times, np.array(ref.points), K, f_max=scale * c.f_max, g=c.g, m_c=c.m_c,
                                      m_p=c.m_p, l=c.l, **opts)
     raise ValueError(f"no controller for env {env_name!r}")
 
@@ -163,8 +164,9 @@ def input_ratio(env_name: str, inputs: np.ndarray, env) -> np.ndarray:
     return np.abs(inputs / hi).max(axis=(-1, -2))
 
 
-def check(name: str, samples: int = 256, seed: int = 0) -> dict:
-    """Roll the reference's controller from ``samples`` initial states of spec ``name``."""
+def check(name: str, samples: int = 256, seed: int = 0, input_scale: float = 1.0) -> dict:
+    """Roll the reference's controller from ``samples`` initial states of spec ``name``, its
+    input limit scaled by ``input_scale`` (below 1: does the spec need most of the limit?)."""
     import envs
     from stt_rl import stl
 
@@ -175,15 +177,21 @@ def check(name: str, samples: int = 256, seed: int = 0) -> dict:
     x0 = initial_samples(spec, env.state_names, samples, seed)
     t0 = time.perf_counter()
     from benchmarks.spec_suite.controllers import simulate
-    roll = simulate(env.flow, _policy(env_name, ref, env), x0, steps, env.dt)
+    roll = simulate(env.flow, _policy(env_name, ref, env, input_scale), x0, steps, env.dt)
     states, inputs = np.asarray(roll.states), np.asarray(roll.inputs)
     rho = np.asarray(stl.robustness(spec, states, env.dt))
     ratio = input_ratio(env_name, inputs, env)
-    out = {"spec": name, "env": env_name, "rollouts": int(len(x0)), "horizon_s": spec.horizon,
+    out = {"spec": name, "env": env_name, "rollouts": int(len(x0)), "horizon_s": spec.horizon, "input_scale": input_scale,
            "satisfied": float(np.mean(rho > 0)), "robustness_min": float(rho.min()),
            "robustness_median": float(np.median(rho)), "input_ratio_max": float(ratio.max()),
            "input_ratio_median": float(np.median(ratio)), "worst_start": x0[int(np.argmin(rho))].tolist(),
            "seconds": time.perf_counter() - t0}
+    f = spec.formula
+    parts = f.args if isinstance(f, stl.And) else (f,)
+    out["conjuncts"] = {str(g): float(np.min(np.asarray(stl.robustness(g, states, env.dt, variables=spec.variables))))
+                        for g in parts}
+    if env_name == "turtlebot":
+        out["speed_max"] = float(np.abs(inputs[..., 0]).max())
     if env_name == "spacecraft":
         from benchmarks.spec_suite.controllers import spacecraft_reference_torque
         c = envs.config("spacecraft")
@@ -209,6 +217,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=256, help="initial states per spec (the corners included)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--min-margin", type=float, default=0.01, help="robustness every rollout must reach")
+    p.add_argument("--input-scale", type=float, default=1.0,
+                   help="give the controllers this fraction of the input limit (e.g. 0.7: 14 N, 490 N m)")
+    p.add_argument("--conjuncts", action="store_true", help="also print each top-level conjunct's lowest robustness")
     p.add_argument("--out", default=None, help="also write the results as JSON here")
     a = p.parse_args(argv)
     names = [s for s in a.only.split(",") if s] or sorted(REFERENCES)
@@ -218,11 +229,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows, ok = [], True
     print(f"{'spec':40s} {'rollouts':>8s} {'sat':>6s} {'rho min':>8s} {'rho med':>8s} {'peak u':>7s}  notes")
     for n in names:
-        r = check(n, a.samples, a.seed)
+        r = check(n, a.samples, a.seed, a.input_scale)
         passed = r["robustness_min"] >= a.min_margin
         ok &= passed
         r["passed"] = passed
         notes = []
+        if "speed_max" in r:
+            notes.append(f"peak speed {r['speed_max']:.1f} m/s")
         if "reference_torque_max" in r:
             notes.append(f"reference torque {r['reference_torque_max']:.0f} N m")
         if "swing_up_s_max" in r:
@@ -230,6 +243,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{n:40s} {r['rollouts']:8d} {100 * r['satisfied']:5.1f}% {r['robustness_min']:8.3f} "
               f"{r['robustness_median']:8.3f} {r['input_ratio_max']:7.3f}  {'; '.join(notes)}"
               + ("" if passed else "  FAILED"), flush=True)
+        if a.conjuncts:
+            for g, v in r["conjuncts"].items():
+                print(f"    {v:8.3f}  {g}")
         rows.append(r)
     if a.out:
         Path(a.out).write_text(json.dumps({"min_margin": a.min_margin, "samples": a.samples, "specs": rows},

@@ -202,10 +202,12 @@ def run_process(cmd: Sequence[str], log_path: Path, metrics_csv: Path, *, budget
         try:
             while proc.poll() is None:
                 el = time.time() - t0
-                if el > budget_s + final_eval_grace_s or (el > budget_s and not read_metrics(metrics_csv)["reached"]):
-                    killed = "budget" if el <= budget_s + final_eval_grace_s else "final-eval grace"
-                    _kill(proc)
-                    break
+                if el > budget_s:
+                    reached = read_metrics(metrics_csv)["reached"]
+                    if not reached or el > budget_s + final_eval_grace_s:
+                        killed = "final-eval grace" if reached else "budget"
+                        _kill(proc)
+                        break
                 time.sleep(0.5)
         except BaseException:  # Ctrl-C: take the training process down with us
             _kill(proc)

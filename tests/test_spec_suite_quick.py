@@ -1,0 +1,153 @@
+"""The public spec suite (benchmarks/spec_suite): its configs are minimal training configs that
+parse, cover the three systems, and the runner's smoke run (--quick) writes a well-formed report."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tomllib
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from benchmarks.spec_suite import suite  # noqa: E402
+
+NAMES = suite.list_specs()
+# The minimal config: these tables and keys, nothing else (the defaults must do the rest).
+MINIMAL = {"env": {"name"}, "spec": {"variables", "horizon", "formula", "regions", "initial"},
+           "tube": {"shape"}, "run": {"total_steps", "eval_episodes", "out_dir", "stop_at_satisfaction"}}
+
+
+def _doc(name):
+    with open(suite.SPECS_DIR / f"{name}.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def test_suite_size_and_systems():
+    envs_ = [_doc(n)["env"]["name"] for n in NAMES]
+    assert len(NAMES) >= 16
+    for system in ("turtlebot", "cartpole", "spacecraft"):
+        assert envs_.count(system) >= 5, system
+    assert all(n.startswith(e + "_") for n, e in zip(NAMES, envs_))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_config_is_minimal_and_parses(name):
+    from stt_rl import config as config_mod
+    from stt_rl import stl
+
+    doc = _doc(name)
+    assert set(doc) == set(MINIMAL)
+    for sec, keys in MINIMAL.items():
+        assert set(doc[sec]) <= keys, (sec, set(doc[sec]) - keys)
+    assert doc["tube"]["shape"] in ("rect", "ball")
+    assert doc["run"]["out_dir"] == f"runs/spec_suite/{name}" and doc["run"]["stop_at_satisfaction"] is True
+    cfg = config_mod.load(str(suite.SPECS_DIR / f"{name}.toml"))
+    assert cfg.env.name == doc["env"]["name"]
+    spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
+    assert spec.formula.horizon <= spec.horizon <= 60.0
+    assert set(spec.initial) == set(spec.variables)  # every start state is bounded
+    with open(suite.SPECS_DIR / f"{name}.toml") as f:
+        first = f.readline()
+    assert first.startswith("# ") and len(first) > 40  # the comment: task, feasibility, difficulty
+
+
+def test_coverage():
+    """The suite covers until, release, either-or, G F and F G nesting, and horizons of 50-60 s."""
+    text = {n: _doc(n)["spec"]["formula"] for n in NAMES}
+    horizon = {n: float(_doc(n)["spec"]["horizon"]) for n in NAMES}
+    for op in (" U[", " R[", ") | ", "G[", "F["):
+        assert any(op in f for f in text.values()), op
+    assert any("] F[" in f for f in text.values())           # G[a,b] F[c,d]: recurrence
+    assert any(") G[" in f or "] G[" in f.split("F[", 1)[-1] for f in text.values())  # F[..] G[..]: persistence
+    for system in ("turtlebot", "spacecraft"):
+        assert any(n.startswith(system) and horizon[n] >= 50 for n in NAMES), system
+    hanging = [n for n in NAMES if _doc(n)["env"]["name"] == "cartpole"
+               and abs(sum(_doc(n)["spec"]["initial"]["theta"]) / 2 - math.pi) < 0.2]
+    assert len(hanging) >= 3
+
+
+def test_readers(tmp_path):
+    m = tmp_path / "metrics.csv"
+    m.write_text("env_steps,wall_time_s,eval_satisfaction,eval_input_ratio_max\n"
+                 "100,5.0,,\n200,9.5,0.5,0.8\n300,12.0,1.0,0.9\n400,14.0,0.9,0.7\n")
+    r = suite.read_metrics(m)
+    assert r["reached"] and r["time_to_100_s"] == 12.0 and r["env_steps_at_100"] == 300
+    assert r["evaluations"] == 3 and r["last_eval_satisfaction"] == 0.9 and r["last_eval_input_ratio_max"] == 0.7
+    assert suite.read_metrics(tmp_path / "none.csv")["reached"] is False
+    s = tmp_path / "seeds.csv"
+    s.write_text("env_steps,wall_time_s,seed,eval_satisfaction\n10,3.0,0,1.0\n10,3.0,1,0.5\n20,4.0,1,1.0\n")
+    per = suite.read_seeds(s, [0, 1, 2])
+    assert per[0]["time_to_100_s"] == 3.0 and per[1]["time_to_100_s"] == 4.0 and not per[2]["reached"]
+    t = tmp_path / "tube.json"
+    t.write_text(json.dumps({"margin": 0.2, "coefficients": {"lower": [[1.0]]},
+                             "synthesis": {"time_solve_s": 0.5, "time_verify_s": 0.25, "time_total_s": 1.0},
+                             "reference": {"time_plan_s": 2.0, "peak_input": 0.8}}))
+    tube = suite.read_tube(t)
+    assert tube["tube_time_s"] == 3.0 and tube["tube_time_keys"] == ["synthesis.time_total_s", "reference.time_plan_s"]
+    assert tube["tube_margin"] == 0.2
+    t.write_text(json.dumps({"synthesis": {"time_solve_s": 0.5, "time_verify_s": 0.25}}))
+    assert suite.read_tube(t)["tube_time_s"] == 0.75
+    assert suite.tube_time_from_log("x\ntube: synthesized Tube(rect ...) in 2.3 s\n") == 2.3
+    runs = [{"reached": True, "time_to_100_s": 10.0, "tube_time_s": 1.0, "final_satisfaction": 1.0,
+             "last_eval_satisfaction": 1.0, "input_ratio_max": 0.5, "status": "reached"},
+            {"reached": False, "time_to_100_s": None, "tube_time_s": 2.0, "final_satisfaction": None,
+             "last_eval_satisfaction": 0.4, "input_ratio_max": 0.9, "status": "not reached"}]
+    u = suite.summarize(runs)
+    assert u["seeds_at_100"] == 1 and u["time_to_100_median_s"] is None  # median of (10, inf)
+    assert u["satisfaction_min"] == 0.4 and u["input_ratio_max"] == 0.9 and u["tube_time_median_s"] == 1.5
+    assert suite.summarize(runs[:1] * 3)["time_to_100_median_s"] == 10.0
+
+
+def test_feasibility_check_one_spec():
+    """The hand-made controller satisfies the quick spec from every sampled start."""
+    from benchmarks.spec_suite import check_feasible
+
+    r = check_feasible.check(suite.QUICK_SPEC, samples=16)
+    assert r["satisfied"] == 1.0 and r["robustness_min"] > 0.1 and 0 < r["input_ratio_max"] <= 1.0
+    assert set(check_feasible.REFERENCES) == set(NAMES)
+
+
+def test_budget_kills_the_run(tmp_path):
+    res = suite.main(["--quick", "--budget-s", "2", "--final-eval-grace-s", "0", "--out", str(tmp_path / "k.json"),
+                      "--runs-dir", str(tmp_path / "runs")])
+    (run,) = res["specs"][0]["runs"]
+    assert run["killed"] == "budget" and run["status"] == "not reached" and not run["reached"]
+    assert run["process_wall_s"] < 60
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("spec_suite") / "quick.json"
+    res = suite.main(["--quick", "--out", str(out)])
+    return out, res
+
+
+def test_quick_report(quick):
+    out, res = quick
+    data = json.loads(out.read_text())
+    assert data == json.loads(json.dumps(res))
+    assert data["benchmark"] == "spec_suite" and data["quick"] is True and data["seeds"] == [0]
+    m = data["machine"]
+    assert m["cpu_count"] >= 1 and m["jax"] and m["backend"] and m["platform"] and m["date"]
+    assert data["counts"]["failed"] == 0, [r.get("log_tail") for s in data["specs"] for r in s["runs"]]
+    (spec,) = data["specs"]
+    assert spec["name"] == suite.QUICK_SPEC and spec["env"] == "spacecraft"
+    (run,) = spec["runs"]
+    assert run["status"] in suite.STATUSES and run["killed"] is None and run["returncode"] == 0
+    assert run["evaluations"] >= 1 and 0.0 <= run["last_eval_satisfaction"] <= 1.0
+    assert 0.0 <= run["final_satisfaction"] <= 1.0 and run["final_episodes"] == 16
+    assert 0.0 < run["input_ratio_max"] <= 1.0 + 1e-6 and run["input_ratio_source"] == "eval.json"
+    assert 0.0 < run["tube_time_s"] < 120 and run["tube_time_keys"] and run["tube_margin"] > 0
+    assert run["tube_time_log_s"] is not None and run["tube_time_log_s"] >= 0
+    assert run["reached"] == (run["time_to_100_s"] is not None)
+    if run["reached"]:
+        assert 0 < run["time_to_100_s"] <= run["process_wall_s"] + 1
+    u = spec["summary"]
+    assert u["seeds"] == 1 and u["seeds_at_100"] in (0, 1) and u["failed"] == 0
+    assert data["summary"][suite.QUICK_SPEC].startswith(f"{u['seeds_at_100']}/1 at 100%")
+    md = out.with_suffix(".md").read_text()
+    assert f"| {suite.QUICK_SPEC} | spacecraft | 10 s |" in md and "jax " in md
