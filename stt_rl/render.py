@@ -1,7 +1,7 @@
 """Render rollouts of a run's trained policy: an animated GIF or an MP4.
 
     python -m stt_rl.render RUN_DIR [--episodes 4] [-o out.gif|out.mp4] [--checkpoint best|last|STEPS]
-                            [--fps 20] [--speed X] [--seed S] [--width W] [--height H]
+                            [--fps 15] [--speed X] [--seed S] [--width W] [--height H]
                             [--view auto|plane|time]
 
 The policy of RUN_DIR (a checkpoint) is rolled out from `--episodes` random initial states of the
@@ -28,7 +28,7 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-__all__ = ["Rollouts", "RenderError", "frame_indices", "frames", "write_video", "rollouts", "run_rollouts",
+__all__ = ["Rollouts", "RenderError", "playable_fps", "frame_indices", "frames", "write_video", "rollouts", "run_rollouts",
            "render_run", "main", "FORMATS"]
 
 FORMATS = (".gif", ".mp4")
@@ -61,6 +61,12 @@ class Rollouts:
 def default_speed(horizon: float) -> float:
     """Real time, or as fast as makes the video last MAX_VIDEO_S seconds for longer horizons."""
     return max(1.0, float(horizon) / MAX_VIDEO_S)
+
+
+def playable_fps(times: Sequence[float], fps: float, speed: float = 1.0) -> float:
+    """`fps`, or fewer where the samples are sparser: a frame per sample at `speed`."""
+    dt = float(np.min(np.diff(np.asarray(times, np.float64)))) if len(times) > 1 else 1.0
+    return min(float(fps), speed / dt)
 
 
 def frame_indices(times: Sequence[float], fps: float, speed: float = 1.0) -> list[int]:
@@ -225,7 +231,7 @@ def _bare(env):
 
 
 def render_run(run_dir: str, out: str, *, episodes: int = 4, checkpoint: str = "best",
-               seed: int | None = None, fps: float = 20.0, speed: float | None = None,
+               seed: int | None = None, fps: float = 15.0, speed: float | None = None,
                width: int | None = None, height: int | None = None, view: str = "auto",
                hold: float = 1.0) -> dict:
     """Render `episodes` rollouts of the policy in `run_dir` into `out` (.gif or .mp4); returns
@@ -236,6 +242,7 @@ def render_run(run_dir: str, out: str, *, episodes: int = 4, checkpoint: str = "
     r, task, bare = run_rollouts(run_dir, episodes=episodes, checkpoint=checkpoint, seed=seed)
     t_roll = time.time() - t0
     speed = speed or default_speed(r.times[-1])
+    fps = playable_fps(r.times, fps, speed)
     idx = frame_indices(r.times, fps, speed)
     mj_model = getattr(bare, "mj_model", None)
     name = os.path.basename(os.path.abspath(run_dir))
@@ -256,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=4, help="rollouts to show (default 4)")
     p.add_argument("--checkpoint", default="best", help="best, last, or an env-step count")
     p.add_argument("--seed", type=int, default=None, help="rng seed of the initial states (default run.seed)")
-    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--fps", type=float, default=15.0, help="frames per second (default 15)")
     p.add_argument("--speed", type=float, default=None,
                    help=f"rollout seconds per video second (default 1, faster past {MAX_VIDEO_S:g} s horizons)")
     p.add_argument("--width", type=int, default=None, help="pixels (tube view 640; MuJoCo, per rollout, 320)")

@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from stt_rl import stl, tubes
-from stt_rl.render import Rollouts, frame_indices, frames, main, write_video
+from stt_rl.render import Rollouts, frame_indices, frames, main, playable_fps, write_video
 from stt_rl.render_tube import SAT_COLOR, VIOLATED_COLOR, choose_view, tube_bounds
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -45,6 +45,8 @@ def test_frame_indices():
     assert frame_indices(t, fps=1, speed=100.0) == [0, 100]
     with pytest.raises(ValueError, match="positive"):
         frame_indices(t, fps=0)
+    # samples 0.1 s apart can't fill 15 frames a second of real time: 10 fps plays it at 1x
+    assert playable_fps(t, 15, 1.0) == pytest.approx(10.0) and playable_fps(t, 15, 2.0) == 15
 
 
 def test_choose_view():
