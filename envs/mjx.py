@@ -259,7 +259,7 @@ def cartpole(cfg) -> MjxEnv:
     return from_mjcf(m, state=dict(zip(names, ("slider", "slider.vel", "hinge", "hinge.vel"))),
                      inputs=["force"], substeps=cfg.substeps or _cartpole.DEFAULT_SUBSTEPS["mjx"],
                      name="cartpole", dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial,
-                     camera=dict(lookat=(0.0, 0.0, 0.2), distance=8.5, azimuth=90.0, elevation=-8.0))
+                     camera=dict(lookat=(0.5, 0.0, 0.3), distance=6.5, azimuth=90.0, elevation=-10.0))
 
 
 def spacecraft(cfg) -> MjxEnv:

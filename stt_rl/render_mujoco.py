@@ -67,6 +67,9 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
     ctx = importlib.import_module(f"mujoco.{backend}").GLContext
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+    # Without shadows and reflections a scene lit by one light reads dark: lift the headlight.
+    model.vis.headlight.ambient[:] = np.maximum(model.vis.headlight.ambient, 0.35)
+    model.vis.headlight.diffuse[:] = np.maximum(model.vis.headlight.diffuse, 0.6)
     with mock.patch.object(gl_context, "GLContext", ctx):
         return mujoco.Renderer(model, height, width)
 
