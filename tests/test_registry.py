@@ -209,8 +209,9 @@ def _has_factory_key() -> bool:
     return "factory" in {f.name for f in dataclasses.fields(config_mod.EnvConfig)}
 
 
-@pytest.mark.skipif(not _has_factory_key(), reason="the training config has no [env] factory key yet")
 def test_own_system_trains_evaluates_resumes_and_renders(tmp_path):
+    """Through the CLIs, in-process. With the config key [env] factory the config brings the file;
+    until that key exists, the file is loaded here first (the registry is per process)."""
     from stt_rl import evaluate, render, train
 
     outside = tmp_path / "elsewhere"
@@ -218,9 +219,14 @@ def test_own_system_trains_evaluates_resumes_and_renders(tmp_path):
     _write(outside / "di_env.py", DOUBLE_INTEGRATOR.replace("{name}", "double_integrator"))
     run = tmp_path / "run"
     cfg = outside / "di.toml"
+    if _has_factory_key():
+        factory = 'factory = "di_env.py:ENV"'  # relative to the config file
+    else:
+        envs.load_factory(f"{outside / 'di_env.py'}:ENV")
+        factory = ""
     cfg.write_text(textwrap.dedent(f"""
         [env]
-        factory = "di_env.py:ENV"
+        {factory}
         name = "double_integrator"
         [spec]
         variables = ["p", "v"]
