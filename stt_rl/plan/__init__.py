@@ -1,0 +1,140 @@
+"""stt_rl.plan: dynamics-aware tubes -- a reference the system can fly, and a tube around it.
+
+    tube = plan_tube(spec, envs.dynamics("cartpole"), shape="rect")
+
+The MILP synthesizer (``stt_rl.tubes.synthesize``) knows the spec but not the system, so its
+tube may ask for motions the system cannot make within its input limits (hold a spacecraft's
+rates where the gyroscopic torque alone exceeds the limit; tilt a cart-pole's pole within a band
+no swing-up fits). Here, when the system is known:
+
+1. the MILP tube's centre is the warm start (it settles the spec's logic);
+2. ``plan_reference`` finds (x*(t), u*(t)) under the env's own step with every input inside
+   ``input_fraction`` of the input set, satisfying the spec with a margin (receding-horizon
+   MPPI, then iLQR on the smooth robustness; modules mpc, ilqr, smooth);
+3. ``tube_around`` builds the widest tube around x*(t) that ``tubes.verify`` certifies
+   (module funnel).
+
+The tube file records the reference (states, inputs, its robustness and peak input) and the
+planner's settings and timings. A spec the system cannot satisfy within its limits raises
+``PlanInfeasibleError``, naming the sub-formulas and windows the best plan missed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from stt_rl.stl import robustness as monitor
+from stt_rl.stl.formula import And, Always, Eventually, Release, Until, nnf
+from stt_rl.tubes.synthesize import synthesize
+
+from .funnel import tube_around
+from .reference import PlanSettings, Reference, plan_reference
+from .system import System, input_ratio, system_of
+
+__all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
+           "System", "PlanInfeasibleError", "warm_start"]
+
+
+class PlanInfeasibleError(ValueError):
+    """No plan within the input limits satisfies the spec: ``culprits`` lists (sub-formula,
+    window (a, b) in seconds, its robustness on the best plan)."""
+
+    def __init__(self, message: str, culprits=(), best: float = float("nan")):
+        super().__init__(message)
+        self.culprits = list(culprits)
+        self.best = best
+
+
+def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:
+    """[steps+1, n]: the MILP tube's centre in its variables, the initial set's centre in the
+    others (a state path, not a trajectory: the planner makes it one)."""
+    names = tuple(system.state_names)
+    t = np.arange(steps + 1) * system.dt
+    a, b = tube.at_np(t)
+    centre = 0.5 * (a + b) if tube.shape == "rect" else a
+    guess = np.tile(system.x0, (steps + 1, 1)).astype(np.float64)
+    for i, v in enumerate(tube.variables):
+        guess[:, names.index(v)] = centre[:, i]
+    guess[0] = system.x0
+    return guess
+
+
+def _window(f) -> tuple[float, float]:
+    if isinstance(f, (Always, Eventually, Until, Release)):
+        return float(f.a), float(f.b)
+    return 0.0, 0.0
+
+
+def _culprits(spec, ref: Reference, until: str):
+    """The top-level conjuncts of the spec (negation normal form) that the plan violates."""
+    f = nnf(spec.formula)
+    parts = f.args if isinstance(f, And) else (f,)
+    names = tuple(ref.state_names)
+    idx = [names.index(v) for v in spec.variables]
+    x = np.asarray(ref.states[:, idx], np.float32)
+    out = []
+    for p in parts:
+        r = float(monitor(p, x, ref.t[1] - ref.t[0], variables=tuple(spec.variables), until=until))
+        if not r > 0:
+            out.append((str(p), _window(p), r))
+    return out
+
+
+def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
+              until: str = "paper", margin_share: float = 0.3, milp: dict | None = None):
+    """A tube for ``spec`` that ``env`` (a bare ``envs.dynamics(...)`` env, or anything with
+    ``flow`` or the pipeline methods, ``state_names``, ``dt``, ``input_set``) can track within
+    ``settings.input_fraction`` of its input set. ``shape``: "rect" or "ball"; ``variables``:
+    the tube's (default: those the formula reads); ``milp``: settings for the warm-start MILP
+    (``tubes.synthesize`` keywords). Returns a certified ``Tube`` whose meta holds the
+    reference. Raises ``PlanInfeasibleError`` when no plan satisfies the spec, and the MILP's
+    errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics."""
+    t_start = time.perf_counter()
+    system = system_of(env, spec, input_fraction=settings.input_fraction)
+    dt = system.dt
+    steps = int(round(float(spec.horizon) / dt))
+    kw = dict(milp or {})
+    kw.setdefault("dt", dt)
+    kw.setdefault("until", until)
+    if variables is not None:
+        kw["variables"] = tuple(variables)
+    coarse = synthesize(spec, shape=shape, verify=False, **kw)
+    t_milp = time.perf_counter()
+    tvars = tuple(coarse.variables)
+    missing = [v for v in spec.variables if v not in system.state_names]
+    if missing:
+        raise ValueError(f"the spec's variables {missing} are not states of the system "
+                         f"{tuple(system.state_names)}")
+    guess = warm_start(spec, system, coarse, steps)
+    ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until)
+    t_plan = time.perf_counter()
+    if not ref.robustness > 0:
+        culprits = _culprits(spec, ref, until)
+        lines = "\n".join(f"  - {c}: window [{w[0]:g}, {w[1]:g}] s, robustness {r:.4g} on the best plan"
+                          for c, w, r in culprits) or "  - (no single conjunct: their conjunction)"
+        raise PlanInfeasibleError(
+            f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
+            f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
+            f"of the limit). Not met:\n{lines}", culprits, ref.robustness)
+    tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
+                       margin_share=margin_share)
+    t_tube = time.perf_counter()
+    meta = dict(tube.meta)
+    meta["reference"] = {
+        "t": np.round(ref.t, 9).tolist(), "state_names": list(ref.state_names),
+        "states": ref.states.astype(np.float32).tolist(), "inputs": ref.inputs.astype(np.float32).tolist(),
+        "input_set": system.input_set.describe(), "peak_input_ratio": ref.peak_input_ratio,
+        "robustness": ref.robustness, "input_fraction": settings.input_fraction,
+    }
+    meta["plan"] = {
+        "settings": {k: (list(v) if isinstance(v, tuple) else v)
+                     for k, v in dataclasses.asdict(settings).items()},
+        "margin_share": margin_share, "milp_margin_uncertified": None,
+        "time_milp_s": t_milp - t_start, "time_plan_s": t_plan - t_milp,
+        "time_tube_s": t_tube - t_plan, "time_total_s": t_tube - t_start,
+    }
+    meta["synthesis"] = {"method": "stt_rl.plan (reference + certified tube around it)",
+                         "time_total_s": t_tube - t_start, "settings": {"dt": dt, "until": until}}
+    return tube.with_margin(tube.margin, meta)

@@ -1,0 +1,150 @@
+"""A tube around a planned reference, as wide as the spec allows, certified by ``tubes.verify``.
+
+    tube = tube_around(ref, spec, system, shape="rect", variables=("x", "theta"))
+
+1. **The drift envelope.** From the corners of the initial set and random states in it, the
+   system follows the reference with the TVLQR it carries (saturated at the full input set);
+   e(t) is the largest distance of these closed-loop runs from the tube's centre (per variable
+   for a box, Euclidean for a ball). It starts at the initial set's half-width, so Gamma(0)
+   holds the whole initial set, and shrinks as the runs converge onto the reference.
+2. **The room.** Gamma(t) = centre(t) +- (e(t) + beta), with the centre a least-squares
+   B-spline fit of the reference and beta, one number in the spec's robustness units, the
+   largest (bisection) for which ``tubes.verify`` still certifies ``margin_share`` of the
+   reference's robustness. For a box, beta is added to every variable: a literal a.x >= b
+   loses at most ||a||_1 beta of robustness over the box, so the widths are fair to the spec.
+3. **Soundness** comes from ``tubes.verify`` alone (exact worst cases over Gamma(t), the monitor
+   at dt and on a finer grid), as for the MILP's tubes: the tube's ``margin`` is its verdict.
+"""
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from stt_rl.tubes.basis import Basis
+from stt_rl.tubes.tube import Tube
+from stt_rl.tubes.verify import verify
+
+from .lqr import closed_loop
+
+__all__ = ["drift_envelope", "tube_around"]
+
+
+def _initial_states(system, count: int, seed: int) -> np.ndarray:
+    """The initial box's corners (up to 64 of them) and ``count`` uniform draws in it."""
+    lo, hi = system.init_lo, system.init_hi
+    free = [i for i in range(system.n) if hi[i] > lo[i]]
+    corners = []
+    for bits in itertools.islice(itertools.product((0, 1), repeat=len(free)), 64):
+        x = system.x0.copy()
+        for i, b in zip(free, bits):
+            x[i] = hi[i] if b else lo[i]
+        corners.append(x)
+    rnd = np.random.default_rng(seed).uniform(lo, hi, (count, system.n))
+    return np.concatenate([np.asarray(corners, np.float32).reshape(-1, system.n), rnd], 0)
+
+
+def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, seed: int = 0):
+    """e [T+1, d] (rect) or [T+1] (ball): how far closed-loop runs from the initial set stray
+    from ``centre`` [T+1, d] (the tube's centre at the samples) in the tube variables ``idx``,
+    the reference itself included."""
+    X = jnp.asarray(ref.states, jnp.float32)
+    U = jnp.asarray(ref.inputs, jnp.float32)
+    K = jnp.asarray(ref.gains, jnp.float32)
+    x0s = jnp.asarray(_initial_states(system, count, seed))
+    xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)))(x0s)
+    z = np.concatenate([np.asarray(xs)[..., idx], ref.states[None, :, idx]], 0)
+    z = np.where(np.isfinite(z), z, np.inf)
+    dev = np.abs(z - centre[None])
+    if shape == "ball":
+        return np.max(np.linalg.norm(dev, axis=-1), 0)
+    return np.max(dev, 0)
+
+
+def _fit(basis: Basis, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients [n_coef, d] of ``values`` [len(t), d] on ``basis``."""
+    return np.linalg.lstsq(basis.design(t), values, rcond=None)[0]
+
+
+def _above(basis: Basis, t: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Coefficients of a spline that lies on or above ``target`` [len(t), d] at the times t: a
+    least-squares fit lifted by its worst shortfall (a B-spline's basis is non-negative and
+    sums to 1, so adding c to every coefficient adds c to the curve)."""
+    c = _fit(basis, t, target)
+    gap = np.max(target - basis.design(t) @ c, axis=0)
+    return c + np.maximum(gap, 0.0) + 1e-6
+
+
+def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper",
+                margin_share: float = 0.3, span: float | None = None, max_room: float | None = None,
+                envelope_cap: float = 1.0, seed: int = 0) -> Tube:
+    """The widest certified tube around ``ref`` (a ``plan.Reference``) for ``spec``, of
+    ``shape`` "rect" or "ball" over ``variables``. ``margin_share``: the share of the
+    reference's robustness the tube must keep (its certified margin is at least that);
+    ``span``: the B-spline's knot span in seconds (default: about 4 samples, between 0.1 and
+    0.5 s); ``max_room``: a cap on beta (default: the reference's robustness);
+    ``envelope_cap``: the drift envelope is capped at this multiple of the initial set's
+    half-width plus beta (a run that diverges must not blow the tube up). Raises ValueError
+    when no certified tube exists around it (``ref.robustness <= 0``, or the envelope alone
+    violates the spec)."""
+    rho = float(ref.robustness)
+    if not rho > 0:
+        raise ValueError(f"the reference does not satisfy the spec (robustness {rho:.4g})")
+    names = tuple(system.state_names)
+    idx = np.asarray([names.index(v) for v in variables])
+    t = np.asarray(ref.t, np.float64)
+    T = len(t) - 1
+    horizon = float(t[-1])
+    dt = float(system.dt)
+    span = span or 2 * dt
+    basis = Basis("bspline", 3, max(1, int(np.ceil(horizon / span - 1e-9))), horizon)
+    # The fit sees every sample and the midpoints (linearly interpolated) to stay close between.
+    tf = np.sort(np.concatenate([t, 0.5 * (t[1:] + t[:-1])]))
+    xr = ref.states[:, idx]
+    xf = np.stack([np.interp(tf, t, xr[:, j]) for j in range(len(idx))], -1)
+    c_coef = _fit(basis, tf, xf)
+    c_t = basis.design(t) @ c_coef
+    env = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
+    half0 = 0.5 * (system.init_hi - system.init_lo)[idx]
+    half0 = float(np.linalg.norm(half0)) if shape == "ball" else half0
+    env = np.minimum(env, envelope_cap * np.max(half0) + rho)
+    meta = {
+        "spec": {"text": getattr(spec, "text", "") or str(spec.formula), "formula": str(spec.formula),
+                 "variables": list(spec.variables), "horizon": float(spec.horizon)},
+        "dt": dt, "until": until,
+    }
+
+    def make(beta: float) -> Tube:
+        w = env + beta
+        w_coef = _above(basis, t, w if w.ndim > 1 else w[:, None])
+        if shape == "rect":
+            coefs = (c_coef - w_coef, c_coef + w_coef)
+        else:
+            coefs = (c_coef, w_coef[:, 0])
+        return Tube.from_numpy(shape, tuple(variables), basis, coefs, float("nan"), meta)
+
+    target = margin_share * rho
+    hi = float(max_room if max_room is not None else rho)
+    best = None
+    tube = make(0.0)
+    m0 = float(verify(tube, spec, dt=dt, until=until))
+    if m0 >= target:
+        best, lo = (tube, m0), 0.0
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            tb = make(mid)
+            m = float(verify(tb, spec, dt=dt, until=until))
+            if m >= target:
+                best, lo = (tb, m), mid
+            else:
+                hi = mid
+    elif m0 > 0:
+        best = (tube, m0)
+    if best is None:
+        raise ValueError(
+            f"no certified tube around the reference: its drift envelope alone leaves margin "
+            f"{m0:.4g} (the reference's robustness is {rho:.4g})")
+    tube, margin = best
+    return tube.with_margin(margin, dict(tube.meta))

@@ -1,0 +1,64 @@
+"""Linear-quadratic pieces of the planner: time-varying LQR along a trajectory, its closed loop,
+and the Riccati step of an iLQR iteration on an objective linearized along a trajectory."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+__all__ = ["tvlqr", "closed_loop", "riccati_step"]
+
+
+def tvlqr(step, X, U, Q, R):
+    """Gains K_k [T, m, n] of the time-varying LQR along (X [T+1, n], U [T, m]) for
+    x' = step(x, u): A_k, B_k the Jacobians at (x_k, u_k); P_T = Q;
+    K = (R + B'PB)^-1 B'PA; P = Q + A'P(A - BK)."""
+    A = jax.vmap(jax.jacfwd(step, 0))(X[:-1], U)
+    B = jax.vmap(jax.jacfwd(step, 1))(X[:-1], U)
+
+    def back(P, ab):
+        a, b = ab
+        K = jnp.linalg.solve(R + b.T @ P @ b, b.T @ P @ a)
+        P = Q + a.T @ P @ (a - b @ K)
+        return 0.5 * (P + P.T), K
+
+    _, K = lax.scan(back, Q, (A, B), reverse=True)
+    return K
+
+
+def closed_loop(system, X, U, K, x0, fraction: float = 1.0):
+    """Rollout of u_k = sat(U_k - K_k (x_k - X_k)) from x0 [n] with ``system.step``: (states
+    [T+1, n], inputs [T, m]), saturated at ``fraction`` of the input set."""
+
+    def body(x, xs):
+        xr, ur, k = xs
+        u = system.saturate(ur - k @ (x - xr), fraction)
+        nx = system.step(x, u)
+        return nx, (nx, u)
+
+    x0 = jnp.asarray(x0, jnp.float32)
+    _, (xs, us) = lax.scan(body, x0, (X[:-1], U, K))
+    return jnp.concatenate([x0[None], xs], 0), us
+
+
+def riccati_step(A, B, gx, gz, W, V):
+    """The best step of max sum_k g_x.dx_k + g_z.dz_k - 1/2 dx_k'W dx_k - 1/2 dz_k'V dz_k subject
+    to dx_{k+1} = A_k dx_k + B_k dz_k, dx_0 = 0 (A [T, n, n], B [T, n, m], gx [T+1, n],
+    gz [T, m]; W [n, n] and V [m, m] proximal weights): feed-forward k [T, m] and feedback
+    K [T, m, n], the step being dz_k = k_k + K_k dx_k."""
+
+    def back(c, xs):
+        P, p = c
+        a, b, qx, qz = xs
+        Qx, Qu = -qx + a.T @ p, -qz + b.T @ p
+        Quu = V + b.T @ P @ b
+        Qux = b.T @ P @ a
+        L = jnp.linalg.cholesky(0.5 * (Quu + Quu.T))
+        solve = lambda r: jax.scipy.linalg.cho_solve((L, True), r)  # noqa: E731
+        k, K = -solve(Qu), -solve(Qux)
+        P = W + a.T @ P @ a + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+        p = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
+        return (0.5 * (P + P.T), p), (k, K)
+
+    _, (k, K) = lax.scan(back, (W, -gx[-1]), (A, B, gx[:-1], gz), reverse=True)
+    return k, K

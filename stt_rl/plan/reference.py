@@ -1,0 +1,181 @@
+"""A reference trajectory (x*(t), u*(t)) that satisfies the spec under the system's own dynamics.
+
+    ref = plan_reference(spec, system, guess, PlanSettings())
+
+1. **Global, in receding horizon** (``stt_rl.plan.mpc``): MPPI over windows of ``window``
+   seconds scores the signal so far -- executed past, window, optimistic future -- by the
+   spec's smooth robustness, plus a pull of the window's end towards the warm start ``guess``
+   (the centre of the dynamics-agnostic MILP tube, which settles the spec's logic: which goal,
+   which side of an obstacle, and when). Re-planning from the reached state makes it a closed
+   loop, so a swing-up and the balance after it come out of sampling.
+2. **Local, over the whole horizon** (``stt_rl.plan.ilqr``): iLQR-style iterations on the
+   smooth robustness of the whole signal, the temperature annealed towards the monitor's
+   max/min, raise the margin.
+3. **Judged by the monitor** (hard robustness): the best of the restarts and of the stages is
+   the reference. Every candidate is an exact rollout of the env's own step with every input
+   inside ``input_fraction`` of the input set.
+
+The reference carries TVLQR gains along it (``stt_rl.plan.lqr``), used to estimate how far the
+system drifts from it when it starts elsewhere in the initial set (``stt_rl.plan.funnel``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from stt_rl.stl import robustness as monitor
+from stt_rl.stl.formula import nnf
+
+from .ilqr import refine
+from .lqr import tvlqr
+from .mpc import mppi
+from .smooth import soft_robustness
+from .system import System, input_ratio
+
+__all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales"]
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """Settings of the reference planner (defaults chosen on the case studies and the suite)."""
+
+    input_fraction: float = 0.85
+    """Share of the input set the reference may use (headroom for feedback)."""
+    restarts: int = 2
+    """Independent MPPI runs (seeds), at once."""
+    window: float = 1.5
+    """MPPI window, seconds (at least 10 steps)."""
+    stride: float = 0.1
+    """Seconds executed between two re-plans (at least one step)."""
+    samples: int = 256
+    """MPPI samples per iteration."""
+    mppi_iterations: int = 3
+    """MPPI iterations per re-plan."""
+    noise: float = 0.6
+    """MPPI perturbation (standard deviation of the input parameter z)."""
+    pull: float = 0.1
+    """Weight of the pull of the window's end towards the warm start: the squared distance in
+    the tube's variables, over the squared robustness scale."""
+    refine_iterations: int = 60
+    """iLQR iterations over the whole horizon after MPPI (0: none)."""
+    tau: tuple = (0.1, 0.003)
+    """Temperature of the smooth robustness in the iLQR, first and last iteration, as a share
+    of the robustness scale (geometric); MPPI uses the last."""
+    effort: float = 1e-2
+    """Weight of mean ||u / u_lim||^2 (+ smoothness x mean ||du / u_lim||^2): among plans of
+    equal robustness, the gentler one."""
+    smoothness: float = 1.0
+    """Weight of the input's step-to-step change relative to its size, in the effort term."""
+    lqr_q: float = 1.0
+    """TVLQR state weight (normalized states) of the gains the reference carries."""
+    lqr_r: float = 0.1
+    """TVLQR input weight (inputs normalized by their limit)."""
+    seed: int = 0
+
+
+class Reference(NamedTuple):
+    """A planned trajectory: times [T+1], states [T+1, n], inputs [T, m] (physical), the
+    monitor's robustness of the spec on it, its peak input over the limit, TVLQR gains
+    [T, m, n] along it, and the robustness each restart reached."""
+
+    t: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    robustness: float
+    peak_input_ratio: float
+    gains: np.ndarray
+    state_names: tuple
+    restart_robustness: np.ndarray
+
+
+def state_scales(guess: np.ndarray, system: System) -> np.ndarray:
+    """A length scale per state component (half the warm start's range, at least the initial
+    set's width and 5% of the largest), for normalized steps and weights."""
+    span = np.ptp(guess, axis=0) / 2
+    init = system.init_hi - system.init_lo
+    big = max(float(np.max(span)), 1e-3)
+    return np.maximum.reduce([span, init, np.full_like(span, 0.05 * big)]).astype(np.float32)
+
+
+def _steps(seconds: float, dt: float, least: int) -> int:
+    return max(least, int(round(seconds / dt)))
+
+
+def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSettings(), *,
+                   tracked=(), until: str = "paper") -> Reference:
+    """Plan a reference for ``spec`` on ``system`` from the warm start ``guess`` [T+1, n]
+    (T = horizon / dt; its components named in ``tracked`` are pulled towards). Returns the
+    best candidate (``Reference``), judged by the monitor; its robustness may be <= 0 when
+    nothing better was found: the caller decides what that means."""
+    st = settings
+    names = tuple(system.state_names)
+    idx = np.asarray([names.index(v) for v in spec.variables])
+    guess = np.asarray(guess, np.float32).copy()
+    T, n = guess.shape[0] - 1, system.n
+    dt = system.dt
+    x0 = system.x0.astype(np.float32)
+    guess[0] = x0
+    s = state_scales(guess, system)
+    formula = nnf(spec.formula)
+    svars = tuple(spec.variables)
+    r0 = float(monitor(spec.formula, jnp.asarray(guess[:, idx]), dt, variables=svars, until=until))
+    rs = max(abs(r0), 0.05) if math.isfinite(r0) else 1.0  # the spec's robustness units
+    ul = system.input_scale()
+    pull_w = np.zeros(n, np.float32)
+    pull_w[[names.index(v) for v in tracked]] = 1.0
+    g = jnp.asarray(guess)
+    H = _steps(st.window, dt, 10)
+    Rs = min(_steps(st.stride, dt, 1), H)
+
+    def effort(Z):
+        u = system.bounded(Z) / ul
+        return (jnp.mean(jnp.sum(u ** 2, -1))
+                + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
+
+    def window_objective(X, Z, known):
+        rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, st.tau[1] * rs, until,
+                              known=known, big=1e3 * rs)
+        k = jnp.minimum(known, T)
+        pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
+        return rho / rs - st.pull * pull - st.effort * effort(Z)
+
+    def objective(X, Z, tau):
+        rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
+        # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
+        # loses the input.
+        sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
+        return rho / rs - st.effort * effort(Z) - 0.1 * sat
+
+    taus = jnp.asarray(rs * np.geomspace(st.tau[0], st.tau[1], max(st.refine_iterations, 1)),
+                       jnp.float32)
+
+    def one(key):
+        X, Z = mppi(window_objective, system, x0, T, window=H, stride=Rs, samples=st.samples,
+                    iterations=st.mppi_iterations, noise=st.noise, key=key)
+        if st.refine_iterations <= 0:
+            return X, Z, X, Z
+        K = tvlqr(system.step, X, system.bounded(Z), st.lqr_q * jnp.diag(1.0 / s ** 2),
+                  st.lqr_r * jnp.diag(1.0 / ul ** 2))
+        Xr, Zr, _ = refine(objective, system, X, jnp.clip(Z, -2.5, 2.5), K, taus=taus, scales=s)
+        return X, Z, Xr, Zr
+
+    keys = jax.random.split(jax.random.PRNGKey(st.seed), st.restarts)
+    Xm, Zm, Xr, Zr = jax.jit(jax.vmap(one))(keys)
+    Xc = jnp.concatenate([Xm, Xr], 0)
+    Zc = jnp.concatenate([Zm, Zr], 0)
+    rho = np.asarray(monitor(spec.formula, Xc[..., idx], dt, variables=svars, until=until))
+    rho = np.where(np.isfinite(rho), rho, -np.inf)
+    best = int(np.argmax(rho))
+    X, U = Xc[best], system.bounded(Zc[best])
+    K = tvlqr(system.step, X, U, st.lqr_q * jnp.diag(1.0 / s ** 2),
+              st.lqr_r * jnp.diag(1.0 / ul ** 2))
+    u = np.asarray(U, np.float64)
+    return Reference(
+        t=np.arange(T + 1) * dt, states=np.asarray(X, np.float64), inputs=u,
+        robustness=float(rho[best]), peak_input_ratio=float(np.max(input_ratio(system.input_set, u))),
+        gains=np.asarray(K), state_names=names, restart_robustness=rho)

@@ -1,0 +1,156 @@
+"""Smooth robustness: the monitor's semantics with every min and max replaced by a soft one.
+
+    rho_tau = soft_robustness(formula, signal, dt, names, tau)    # [..., T, n] -> [...]
+
+``softmin_tau(a) = -tau log sum exp(-a / tau)`` and ``softmax_tau(a) = tau log sum exp(a / tau)``
+(Pant, Abbas and Mangharam 2017; STLCG, Leung et al. 2020): differentiable everywhere, with a
+gradient that spreads over the near-critical samples instead of one, and equal to the monitor's
+robustness as tau -> 0 (``softmin`` is below ``min`` by at most ``tau log w`` over w terms).
+It is the planner's objective, never a judge: the plan is checked by the monitor
+(``stt_rl.stl.robustness``) with the hard semantics.
+
+Windows are reduced in O(T log w) on disjoint power-of-two blocks (the soft reductions are not
+idempotent, so the overlapping blocks of the hard monitor would count samples twice).
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from stt_rl.stl.formula import Always, And, Eventually, Implies, Not, Or, Release, Until, is_atom
+from stt_rl.stl.robustness import _Eval, interval_samples
+
+__all__ = ["soft_robustness", "softmin", "softmax"]
+
+
+def softmin(a, b, tau: float):
+    """Soft minimum of two arrays: ``-tau log(exp(-a/tau) + exp(-b/tau))``."""
+    return -tau * jnp.logaddexp(-a / tau, -b / tau)
+
+
+def softmax(a, b, tau: float):
+    """Soft maximum of two arrays: ``tau log(exp(a/tau) + exp(b/tau))``."""
+    return tau * jnp.logaddexp(a / tau, b / tau)
+
+
+def _fit(x, start: int, n: int, fill: float):
+    """``x[..., start : start + n]`` padded with ``fill`` past the end."""
+    T = x.shape[-1]
+    y = x[..., min(start, T): min(start + n, T)]
+    if y.shape[-1] < n:
+        y = jnp.concatenate([y, jnp.full(x.shape[:-1] + (n - y.shape[-1],), fill, x.dtype)], -1)
+    return y
+
+
+def _window(x, ka: int, kb: int, out_len: int, op, identity: float):
+    """``out[k] = op over x[k+ka .. k+kb]`` for a soft ``op``, on the binary digits of the
+    window's length (disjoint blocks)."""
+    w = kb - ka + 1
+    if w <= 0:
+        return jnp.full(x.shape[:-1] + (out_len,), identity, x.dtype)
+    p = _fit(x, ka, out_len + w - 1, identity)
+    acc, offset, span = None, 0, 1
+    while span <= w:
+        if w & span:
+            block = p[..., offset: offset + out_len]
+            acc = block if acc is None else op(acc, block)
+            offset += span
+        if 2 * span > w:
+            break
+        p = op(p[..., :-span], p[..., span:])
+        span *= 2
+    return acc
+
+
+def _until(r1, r2, ka: int, kb: int, out_len: int, tau: float):
+    """Soft ``max_{k1} min(r2[k1], min_{k2 in [k+ka, k1)} r1[k2])`` (windows.window_until with
+    soft reductions)."""
+    w = kb - ka + 1
+    if w <= 0:
+        return jnp.full(r1.shape[:-1] + (out_len,), -jnp.inf, r1.dtype)
+    n = out_len + w - 1
+    M, m = _fit(r2, ka, n, -jnp.inf), _fit(r1, ka, n, jnp.inf)
+    lo = lambda a, b: softmin(a, b, tau)  # noqa: E731
+    hi = lambda a, b: softmax(a, b, tau)  # noqa: E731
+    acc_M = acc_m = None
+    offset, span = 0, 1
+    while span <= w:
+        if w & span:
+            bM, bm = M[..., offset: offset + out_len], m[..., offset: offset + out_len]
+            if acc_M is None:
+                acc_M, acc_m = bM, bm
+            else:
+                acc_M, acc_m = hi(acc_M, lo(acc_m, bM)), lo(acc_m, bm)
+            offset += span
+        if 2 * span > w:
+            break
+        M = hi(M[..., :-span], lo(m[..., :-span], M[..., span:]))
+        m = lo(m[..., :-span], m[..., span:])
+        span *= 2
+    return acc_M
+
+
+class _SoftEval(_Eval):
+    """The monitor's evaluator with soft and/or/temporal operators (atoms are exact)."""
+
+    def __init__(self, x, dt: float, names, until: str, tau: float, known=None, big: float = 1e4):
+        super().__init__(x, dt, names, until)
+        self.tau = tau  # may be traced (annealed inside a scan)
+        self.known, self.big = known, big
+
+    def _fold(self, op, xs):
+        out = xs[0]
+        for x in xs[1:]:
+            out = op(out, x, self.tau)
+        return out
+
+    def _eval(self, f, L: int):
+        tau = self.tau
+        if isinstance(f, And):
+            return self._fold(softmin, [self(a, L) for a in f.args])
+        if isinstance(f, Or):
+            return self._fold(softmax, [self(a, L) for a in f.args])
+        if isinstance(f, Implies):
+            return softmax(-self(f.lhs, L), self(f.rhs, L), tau)
+        if isinstance(f, (Always, Eventually)):
+            ka, kb, Lc = self._child_len(f, L)
+            r = self(f.arg, Lc)
+            if isinstance(f, Always):
+                return _window(r, ka, kb, L, lambda a, b: softmin(a, b, tau), jnp.inf)
+            return _window(r, ka, kb, L, lambda a, b: softmax(a, b, tau), -jnp.inf)
+        if isinstance(f, (Until, Release)):
+            ka, kb, Lc = self._child_len(f, L)
+            r1, r2 = self(f.lhs, Lc), self(f.rhs, Lc)
+            if isinstance(f, Release):
+                return -self._until(-r1, -r2, ka, kb, L)
+            return self._until(r1, r2, ka, kb, L)
+        r = super()._eval(f, L)
+        if self.known is not None and (is_atom(f) or isinstance(f, Not)):
+            # An optimistic future: every literal after sample `known` is satisfied by `big`.
+            r = jnp.where(jnp.arange(L) > self.known, self.big, r)
+        return r
+
+    def _until(self, r1, r2, ka, kb, L):
+        if self.until == "paper":
+            return _until(r1, softmin(r1, r2, self.tau), ka, kb, L, self.tau)
+        u = _until(r1, r2, ka, kb, L, self.tau)
+        if ka <= 0:
+            return u
+        return softmin(_window(r1, 0, ka - 1, L, lambda a, b: softmin(a, b, self.tau), jnp.inf),
+                       u, self.tau)
+
+
+def soft_robustness(formula, signal, dt: float, names, tau: float, until: str = "paper", *,
+                    known=None, big: float = 1e4):
+    """Smooth robustness at t = 0 of ``formula`` on ``signal`` [..., T, n] (components named
+    ``names``, sampled every ``dt`` s) at temperature ``tau`` (same units as the robustness).
+    ``formula`` must be in negation normal form (``nnf``) when ``known`` is given.
+
+    ``known`` (an int, may be traced): only samples 0..known count; every literal after them
+    scores ``big``, an optimistic future, so the value is the robustness of the spec *so far*
+    (monotone: every operator of a formula in negation normal form is monotone in its
+    literals). Returns [...]. Jit- and grad-friendly; the signal must cover the horizon."""
+    x = jnp.asarray(signal)
+    need = interval_samples(0.0, float(formula.horizon), float(dt))[1] + 1
+    if x.shape[-2] < need:
+        raise ValueError(f"signal has {x.shape[-2]} samples, the formula needs {need}")
+    return _SoftEval(x, float(dt), tuple(names), until, tau, known, big)(formula, 1)[..., 0]
