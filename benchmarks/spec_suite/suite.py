@@ -232,8 +232,8 @@ def train_command(name: str, seed: int, run_dir: Path, overrides: Sequence[str],
                   num_seeds: int = 1) -> list[str]:
     cmd = [sys.executable, "-m", "stt_rl.train", str(SPECS_DIR / f"{name}.toml"), f"run.seed={seed}",
            f"run.out_dir={run_dir}", "run.stop_at_satisfaction=true"]
-    if compile_cache is not None:
-        cmd.append(f"run.compile_cache={compile_cache}")
+    if compile_cache is not None:  # the train CLI's option; run.compile_cache only switches it on or off
+        cmd += ["--compile-cache", str(compile_cache)]
     if num_seeds > 1:
         cmd.append(f"sac.num_seeds={num_seeds}")
     return cmd + list(overrides)
