@@ -18,7 +18,7 @@ and the load average kept beside it):
 - updates_per_step axis: the same; fit t_iter = a + b * G (b: seconds per update, a: per iteration).
 - width axis: hidden sizes (w, w); seconds per update against the FLOP-peak bound.
 - horizon axis: episode length H steps (``horizon=H*dt``): (a) training throughput (only the
-  reset frequency changes: expected flat); (b) one evaluation, ``stt_rl.evaluate.make_evaluator``
+  reset frequency changes: expected flat); (b) one evaluation, ``stt_rl.evaluator.make_evaluator``
   over E rollouts of H steps with the STL monitor, on phi1 (experiments/specs/phi1.toml) with its
   time intervals scaled to the horizon and a random degree-6 Bernstein ball tube over (x, y) (tube
   reward in the env, tube fraction in the evaluation); the monitor alone is timed too.
@@ -454,10 +454,11 @@ def random_ball_tube(horizon: float, variables=("x", "y")):
 def eval_point(env_name: str, steps: int, *, width: int, depth: int, episodes: int, sz: dict) -> dict:
     """Time one evaluation (E rollouts of ``steps`` steps + the STL monitor) and the monitor alone."""
     import envs
+    from envs.base import state_indices
 
     from stt_rl import stl
     from stt_rl.config import SACConfig
-    from stt_rl.evaluate import make_evaluator
+    from stt_rl.evaluator import make_evaluator
     from stt_rl.sac import make_train
 
     dt = float(envs.config(env_name).dt)
@@ -487,7 +488,7 @@ def eval_point(env_name: str, steps: int, *, width: int, depth: int, episodes: i
     _, times = _time_calls(lambda _: evaluate(params, key), None, sz["min_time_s"], sz["min_reps"], sz["max_reps"])
     t = float(min(times))
     # The monitor alone, on random signals of the same shape.
-    idx = [list(env.state_names).index(v) for v in spec.variables]
+    idx = state_indices(spec.variables, env.state_names)
     sig = jax.random.normal(jax.random.PRNGKey(3), (int(episodes), steps + 1, len(idx)), jnp.float32)
     mon = jax.jit(lambda s: stl.robustness(spec.formula, s, dt, variables=tuple(spec.variables), jit=False))
     _block(mon(sig))

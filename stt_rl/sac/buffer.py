@@ -2,7 +2,7 @@
 
 Layout ``data[rows, num_envs, features]``: inserting the ``num_envs`` transitions of one env step
 writes one row with ``lax.dynamic_update_slice``. Inside a jitted, donated training chunk XLA does
-that in place (no O(capacity) copy; see tests/test_sac_buffer.py). Keeping the env axis as its own
+that in place (no O(capacity) copy: the buffer is donated). Keeping the env axis as its own
 axis is what lets the buffer be sharded with the environments along a "data" mesh axis.
 
 Sampling is stratified over environments: sample ``j`` of a batch of ``B`` draws its env column
