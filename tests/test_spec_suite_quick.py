@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sys
 import tomllib
 
@@ -13,7 +14,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from benchmarks.spec_suite import suite  # noqa: E402
+from benchmarks.spec_suite import runs, suite  # noqa: E402
 
 NAMES = suite.list_specs()
 # The minimal config: these tables and keys, nothing else (the defaults must do the rest).
@@ -61,8 +62,8 @@ def test_coverage():
     horizon = {n: float(_doc(n)["spec"]["horizon"]) for n in NAMES}
     for op in (" U[", " R[", ") | ", "G[", "F["):
         assert any(op in f for f in text.values()), op
-    assert any("] F[" in f for f in text.values())           # G[a,b] F[c,d]: recurrence
-    assert any(") G[" in f or "] G[" in f.split("F[", 1)[-1] for f in text.values())  # F[..] G[..]: persistence
+    assert any(re.search(r"G\[[^]]*\] F\[", f) for f in text.values())  # G[a,b] F[c,d]: recurrence
+    assert any(re.search(r"F\[[^]]*\] G\[", f) for f in text.values())  # F[a,b] G[c,d]: persistence
     for system in ("turtlebot", "spacecraft"):
         assert any(n.startswith(system) and horizon[n] >= 50 for n in NAMES), system
     hanging = [n for n in NAMES if _doc(n)["env"]["name"] == "cartpole"
@@ -74,32 +75,32 @@ def test_readers(tmp_path):
     m = tmp_path / "metrics.csv"
     m.write_text("env_steps,wall_time_s,eval_satisfaction,eval_input_ratio_max\n"
                  "100,5.0,,\n200,9.5,0.5,0.8\n300,12.0,1.0,0.9\n400,14.0,0.9,0.7\n")
-    r = suite.read_metrics(m)
+    r = runs.read_metrics(m)
     assert r["reached"] and r["time_to_100_s"] == 12.0 and r["env_steps_at_100"] == 300
     assert r["evaluations"] == 3 and r["last_eval_satisfaction"] == 0.9 and r["last_eval_input_ratio_max"] == 0.7
-    assert suite.read_metrics(tmp_path / "none.csv")["reached"] is False
+    assert runs.read_metrics(tmp_path / "none.csv")["reached"] is False
     s = tmp_path / "seeds.csv"
     s.write_text("env_steps,wall_time_s,seed,eval_satisfaction\n10,3.0,0,1.0\n10,3.0,1,0.5\n20,4.0,1,1.0\n")
-    per = suite.read_seeds(s, [0, 1, 2])
+    per = runs.read_seeds(s, [0, 1, 2])
     assert per[0]["time_to_100_s"] == 3.0 and per[1]["time_to_100_s"] == 4.0 and not per[2]["reached"]
     t = tmp_path / "tube.json"
     t.write_text(json.dumps({"margin": 0.2, "coefficients": {"lower": [[1.0]]},
                              "synthesis": {"time_solve_s": 0.5, "time_verify_s": 0.25, "time_total_s": 1.0},
                              "reference": {"time_plan_s": 2.0, "peak_input": 0.8}}))
-    tube = suite.read_tube(t)
+    tube = runs.read_tube(t)
     assert tube["tube_time_s"] == 3.0 and tube["tube_time_keys"] == ["synthesis.time_total_s", "reference.time_plan_s"]
     assert tube["tube_margin"] == 0.2
     t.write_text(json.dumps({"synthesis": {"time_solve_s": 0.5, "time_verify_s": 0.25}}))
-    assert suite.read_tube(t)["tube_time_s"] == 0.75
-    assert suite.tube_time_from_log("x\ntube: synthesized Tube(rect ...) in 2.3 s\n") == 2.3
-    runs = [{"reached": True, "time_to_100_s": 10.0, "tube_time_s": 1.0, "final_satisfaction": 1.0,
+    assert runs.read_tube(t)["tube_time_s"] == 0.75
+    assert runs.tube_time_from_log("x\ntube: synthesized Tube(rect ...) in 2.3 s\n") == 2.3
+    recs = [{"reached": True, "time_to_100_s": 10.0, "tube_time_s": 1.0, "final_satisfaction": 1.0,
              "last_eval_satisfaction": 1.0, "input_ratio_max": 0.5, "status": "reached"},
             {"reached": False, "time_to_100_s": None, "tube_time_s": 2.0, "final_satisfaction": None,
              "last_eval_satisfaction": 0.4, "input_ratio_max": 0.9, "status": "not reached"}]
-    u = suite.summarize(runs)
+    u = suite.summarize(recs)
     assert u["seeds_at_100"] == 1 and u["time_to_100_median_s"] is None  # median of (10, inf)
     assert u["satisfaction_min"] == 0.4 and u["input_ratio_max"] == 0.9 and u["tube_time_median_s"] == 1.5
-    assert suite.summarize(runs[:1] * 3)["time_to_100_median_s"] == 10.0
+    assert suite.summarize(recs[:1] * 3)["time_to_100_median_s"] == 10.0
 
 
 def test_feasibility_check_one_spec():

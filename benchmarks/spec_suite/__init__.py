@@ -9,9 +9,9 @@ defaults must train to 100% satisfaction; one command trains them all and report
     python -m benchmarks.spec_suite --list
     python -m benchmarks.spec_suite.check_feasible                   # hand-made controllers show feasibility
 
-Each run is ``python -m stt_rl.train benchmarks/spec_suite/specs/NAME.toml run.seed=S
-run.out_dir=RUNS/NAME_seedS run.stop_at_satisfaction=true --compile-cache DIR`` (cold: a fresh
-cache folder per run). Writes ``--out`` (default benchmarks/results/spec_suite.json) and the markdown
+Each run is ``python -m stt_rl.train --compile-cache DIR benchmarks/spec_suite/specs/NAME.toml
+run.seed=S run.out_dir=RUNS/NAME_seedS run.stop_at_satisfaction=true`` (cold: a fresh cache
+folder per run). Writes ``--out`` (default benchmarks/results/spec_suite.json) and the markdown
 table next to it (spec_suite.md). Also a phase of ``python -m benchmarks``. The specs, what each
 covers and why each is feasible: benchmarks/spec_suite/README.md.
 """

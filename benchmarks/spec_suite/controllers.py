@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-__all__ = ["min_jerk", "simulate", "unicycle_tracker", "spacecraft_tracker", "cartpole_lqr_gain",
-           "cartpole_controller", "Rollout"]
+__all__ = ["min_jerk", "simulate", "unicycle_tracker", "spacecraft_tracker", "spacecraft_reference_torque",
+           "cartpole_lqr_gain", "cartpole_controller", "Rollout"]
 
 
 class Rollout(NamedTuple):
