@@ -163,6 +163,8 @@ def run_spec(name: str, seeds: Sequence[int], runs_dir: Path, overrides: Sequenc
         log_path = runs_dir / f"{name}_{tag}.log"
         proc = run_process(cmd, log_path, run_dir / "metrics.csv", budget_s=budget_s,
                            final_eval_grace_s=final_eval_grace_s)
+        if cache == "cold":  # of no use after the run; the run directory (checkpoints too) stays
+            shutil.rmtree(xla, ignore_errors=True)
         log = log_path.read_text(errors="replace") if log_path.is_file() else ""
         tube = read_tube(run_dir / "tube.json")
         tube["tube_time_log_s"] = tube_time_from_log(log)
