@@ -100,7 +100,9 @@ def test_mjx_turtlebot_stays_planar_and_finite_at_the_input_limits():
 
 ARM = """
 <mujoco model="arm">
-  <option timestep="0.005" gravity="0 0 -9.81"/>
+  <option timestep="0.005" gravity="0 0 -9.81">
+    <flag contact="disable"/>  <!-- no collision pipeline to compile: the test is about the mapping -->
+  </option>
   <worldbody>
     <body name="upper" pos="0 0 1">
       <joint name="shoulder" type="hinge" axis="0 1 0" damping="0.1"/>
@@ -136,27 +138,30 @@ def test_from_mjcf_two_link_arm(arm_xml):
     from envs.mjx import from_mjcf
 
     env = from_mjcf(arm_xml, state=["shoulder", "elbow"], inputs=["tau_shoulder", "tau_elbow"],
-                    dt=0.02, substeps=4, horizon=1.0, initial=ARM_INITIAL)
+                    dt=0.02, substeps=2, horizon=1.0, initial=ARM_INITIAL)
     assert env.state_names == ("shoulder", "elbow", "shoulder_dot", "elbow_dot")
     assert env.name == "arm" and env.backend == "mjx" and env.num_steps == 50
     assert env.input_set.low == (-5.0, -2.0) and env.input_set.high == (4.0, 2.0)  # ctrlrange, input order
-    assert env.mj_model.opt.timestep == pytest.approx(0.005)
-    s = env.reset(jax.random.PRNGKey(1))
-    x0 = np.asarray(s.obs)
+    assert env.mj_model.opt.timestep == pytest.approx(0.01)
+
+    @jax.jit  # one compilation: reset, 5 steps at full torque (u = (4, -2) N m), a state written back
+    def run(key):
+        s0 = env.reset(key)
+        s = jax.lax.scan(lambda s, _: (env.step(s, jnp.array([1.0, -1.0])), None), s0, None, length=5)[0]
+        s2 = env.replace_physical_state(s, jnp.array([0.3, -0.3, 1.0, 2.0]))
+        return s0, s, env.physical_state(s2.pipeline_state)
+
+    s0, s, back = run(jax.random.PRNGKey(1))
+    x0, x = np.asarray(s0.obs), np.asarray(s.obs)
     assert -0.1 <= x0[0] <= 0.1 and x0[1] == pytest.approx(0.2) and np.all(x0[2:] == 0)
-    np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos[:2]), x0[:2], atol=1e-7)
-    step = jax.jit(env.step)
-    for _ in range(5):
-        s = step(s, jnp.array([1.0, -1.0]))  # full torque: u = (4, -2) N m
-    x = np.asarray(s.obs)
+    np.testing.assert_allclose(np.asarray(s0.pipeline_state.qpos[:2]), x0[:2], atol=1e-7)
     assert np.all(np.isfinite(x)) and not np.allclose(x, x0)
     np.testing.assert_allclose(np.asarray(s.info["u"]), [4.0, -2.0])
     ctrl = np.asarray(s.pipeline_state.ctrl)
     np.testing.assert_allclose(ctrl, [-2.0, 4.0, 0.0])  # into the named actuators' slots, 0 elsewhere
     np.testing.assert_allclose(x, np.concatenate([s.pipeline_state.qpos[:2], s.pipeline_state.qvel[:2]]))
     # the state written back (a disturbance, a tube start) lands in qpos/qvel
-    s2 = env.replace_physical_state(s, jnp.array([0.3, -0.3, 1.0, 2.0]))
-    np.testing.assert_allclose(np.asarray(env.physical_state(s2.pipeline_state)), [0.3, -0.3, 1.0, 2.0], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(back), [0.3, -0.3, 1.0, 2.0], atol=1e-6)
 
 
 def test_from_mjcf_explicit_state_and_errors(arm_xml):
@@ -166,7 +171,7 @@ def test_from_mjcf_explicit_state_and_errors(arm_xml):
     env = from_mjcf(arm_xml, state={"q": "elbow", "w": "elbow.vel", "spin": "puck.vel[5]"},
                     inputs=["tau_elbow"], initial={"q": (0, 0), "w": (1, 1), "spin": (3, 3)}, **kw)
     assert env.state_names == ("q", "w", "spin") and env.input_set.high == (2.0,)
-    s = env.reset(jax.random.PRNGKey(0))
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))  # compiled: op by op, MJX's forward is slower
     assert float(s.pipeline_state.qvel[-1]) == pytest.approx(3.0)  # the puck's free-joint wz
     assert float(s.pipeline_state.qpos[5]) == pytest.approx(1.0)  # its quaternion: qpos0, not zeros
     with pytest.raises(ValueError, match="no joint 'wrist'; its joints: shoulder, elbow, puck"):
@@ -201,10 +206,9 @@ def test_an_mjcf_system_registers_for_the_mjx_backend(arm_xml):
         envs.register("arm", config=ArmConfig, mjx=lambda cfg: from_mjcf(
             arm_xml, state=["shoulder", "elbow"], inputs=["tau_shoulder", "tau_elbow"], dt=cfg.dt,
             horizon=cfg.horizon, initial=cfg.initial))
-        env = envs.make("arm", backend="mjx", num_envs=2)
-        s = env.reset(jax.random.PRNGKey(0))
-        s = jax.jit(env.step)(s, jnp.zeros((2, 2)))
-        assert s.obs.shape == (2, 5)  # 4 states and t / t_f
+        env = envs.dynamics("arm", "mjx", horizon=0.4)  # stepping it: test_from_mjcf_two_link_arm
+        assert env.backend == "mjx" and env.num_steps == 20 and env.state_names[-1] == "elbow_dot"
+        assert envs.registration("arm").backends == ("mjx",)
     finally:
         registry._REGISTRY.clear()
         registry._REGISTRY.update(saved)
