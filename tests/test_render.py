@@ -152,3 +152,20 @@ def test_render_cli_errors(tiny_run, tmp_path, capsys):
     assert "--fps must be positive" in capsys.readouterr().err
     assert main([str(tiny_run), "--checkpoint", "12345", "-o", str(tmp_path / "x.gif")]) == 2
     assert "no checkpoint at 12345 env steps" in capsys.readouterr().err
+
+
+def test_no_headless_gl_is_one_clear_error(monkeypatch):
+    from stt_rl import render_mujoco
+
+    monkeypatch.setattr(render_mujoco, "_probe", lambda backend: f"no {backend} here")
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    render_mujoco.gl_backend.cache_clear()
+    try:
+        with pytest.raises(render_mujoco.NoHeadlessGL, match="egl: no egl here; osmesa: no osmesa here.*libosmesa6"):
+            render_mujoco.gl_backend()
+        monkeypatch.setenv("MUJOCO_GL", "glx")
+        render_mujoco.gl_backend.cache_clear()
+        with pytest.raises(render_mujoco.NoHeadlessGL, match="glx: no glx here.*unset MUJOCO_GL"):
+            render_mujoco.gl_backend()
+    finally:
+        render_mujoco.gl_backend.cache_clear()
