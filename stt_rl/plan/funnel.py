@@ -69,24 +69,27 @@ def _fit(basis: Basis, t: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def _above(basis: Basis, t: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Coefficients of a spline that lies on or above ``target`` [len(t), d] at the times t: a
-    least-squares fit lifted by its worst shortfall (a B-spline's basis is non-negative and
-    sums to 1, so adding c to every coefficient adds c to the curve)."""
+    """Coefficients of a spline that lies on or above ``target`` [len(t), d] (linearly
+    interpolated between the times t) on a grid 10x finer than t: a least-squares fit lifted by
+    its worst shortfall there (a B-spline's basis is non-negative and sums to 1, so adding c to
+    every coefficient adds c to the curve)."""
     c = _fit(basis, t, target)
-    gap = np.max(target - basis.design(t) @ c, axis=0)
+    tf = np.linspace(t[0], t[-1], 10 * (len(t) - 1) + 1)
+    want = np.stack([np.interp(tf, t, target[:, j]) for j in range(target.shape[1])], -1)
+    gap = np.max(want - basis.design(tf) @ c, axis=0)
     return c + np.maximum(gap, 0.0) + 1e-6
 
 
 def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper",
                 margin_share: float = 0.3, span: float | None = None, max_room: float | None = None,
-                envelope_cap: float = 1.0, seed: int = 0) -> Tube:
+                funnel_time: float | None = None, seed: int = 0) -> Tube:
     """The widest certified tube around ``ref`` (a ``plan.Reference``) for ``spec``, of
     ``shape`` "rect" or "ball" over ``variables``. ``margin_share``: the share of the
     reference's robustness the tube must keep (its certified margin is at least that);
-    ``span``: the B-spline's knot span in seconds (default: about 4 samples, between 0.1 and
+    ``span``: the B-spline's knot span in seconds (default: one sample, dt);
     0.5 s); ``max_room``: a cap on beta (default: the reference's robustness);
-    ``envelope_cap``: the drift envelope is capped at this multiple of the initial set's
-    half-width plus beta (a run that diverges must not blow the tube up). Raises ValueError
+    ``funnel_time``: the time constant t_c of the funnel that caps the drift envelope (default
+    5% of the horizon, at least 5 steps). Raises ValueError
     when no certified tube exists around it (``ref.robustness <= 0``, or the envelope alone
     violates the spec)."""
     rho = float(ref.robustness)
@@ -98,7 +101,7 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     T = len(t) - 1
     horizon = float(t[-1])
     dt = float(system.dt)
-    span = span or 2 * dt
+    span = span or dt
     basis = Basis("bspline", 3, max(1, int(np.ceil(horizon / span - 1e-9))), horizon)
     # The fit sees every sample and the midpoints (linearly interpolated) to stay close between.
     tf = np.sort(np.concatenate([t, 0.5 * (t[1:] + t[:-1])]))
@@ -106,10 +109,19 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     xf = np.stack([np.interp(tf, t, xr[:, j]) for j in range(len(idx))], -1)
     c_coef = _fit(basis, tf, xf)
     c_t = basis.design(t) @ c_coef
-    env = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
+    # The reference's own distance from the fitted centre, and how far closed-loop runs from
+    # the initial set stray, capped by a funnel h0 exp(-t / t_c) from the initial set's
+    # half-width h0: a run the TVLQR cannot hold (a swing-up from a corner) must not blow the
+    # tube up, and the tube must still hold the whole initial set at t = 0.
+    fit_err = np.abs(xr - c_t)
+    fit_err = np.linalg.norm(fit_err, axis=-1) if shape == "ball" else fit_err
+    drift = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
     half0 = 0.5 * (system.init_hi - system.init_lo)[idx]
-    half0 = float(np.linalg.norm(half0)) if shape == "ball" else half0
-    env = np.minimum(env, envelope_cap * np.max(half0) + rho)
+    half0 = np.asarray(np.linalg.norm(half0)) if shape == "ball" else half0
+    t_c = funnel_time if funnel_time is not None else max(5 * dt, 0.05 * horizon)
+    cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)
+    env = np.maximum(fit_err, np.minimum(drift, np.maximum(cap, fit_err)))
+    env[0] = np.maximum(env[0], half0)
     meta = {
         "spec": {"text": getattr(spec, "text", "") or str(spec.formula), "formula": str(spec.formula),
                  "variables": list(spec.variables), "horizon": float(spec.horizon)},

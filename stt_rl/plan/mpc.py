@@ -46,7 +46,8 @@ def mppi(objective, system, x0, T: int, *, window: int, stride: int, samples: in
     ``objective(X [T+1+window, n], Z [T+window, m], known) -> J`` scores a whole signal of
     which the samples 0..known are planned (the rest is padding the objective must treat as an
     optimistic future). ``window`` and ``stride`` are in steps; ``noise`` is the perturbation's
-    standard deviation in z, ``corr`` its correlation from one step to the next,
+    standard deviation in z at the first iteration of a re-plan (it halves at each next one),
+    ``corr`` its correlation from one step to the next,
     ``temperature`` the MPPI weight's temperature as a share of the samples' objective spread.
     ``Z0`` [T + window, m] warm starts the plan. Returns (X [T+1, n], Z [T, m])."""
     H, R = int(window), int(stride)
@@ -70,10 +71,10 @@ def mppi(objective, system, x0, T: int, *, window: int, stride: int, samples: in
         k = r * R
         Zw = lax.dynamic_slice_in_dim(Zall, k, H)
 
-        def improve(c, _):
+        def improve(c, sigma):
             Zw, key = c
             key, sub = jax.random.split(key)
-            eps = noise * _smooth_noise(sub, (samples, H, m), corr)
+            eps = sigma * _smooth_noise(sub, (samples, H, m), corr)
             eps = eps.at[0].set(0.0)  # the current plan competes too
             Zs = Zw + eps
             xs = jax.vmap(lambda z: roll(x, z))(Zs)
@@ -85,7 +86,9 @@ def mppi(objective, system, x0, T: int, *, window: int, stride: int, samples: in
             w = jax.nn.softmax((J - jnp.max(J)) / (temperature * spread))
             return (jnp.einsum("s,shm->hm", w, Zs), key), jnp.max(J)
 
-        (Zw, key), best = lax.scan(improve, (Zw, key), None, length=iterations)
+        # Each iteration samples closer to the plan (the noise halves): coarse, then precise.
+        sigmas = noise * 0.5 ** jnp.arange(iterations, dtype=jnp.float32)
+        (Zw, key), best = lax.scan(improve, (Zw, key), sigmas)
         xs = roll(x, Zw)
         X = lax.dynamic_update_slice_in_dim(X, xs[:R], k + 1, 0)
         Zall = lax.dynamic_update_slice_in_dim(Zall, Zw, k, 0)

@@ -1,0 +1,120 @@
+"""The dynamics-aware planner (stt_rl.plan): smooth robustness against the monitor, references
+that the system can fly within its input fraction, certified tubes around them, and the clear
+error for a spec that the system cannot meet within its limits."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import envs
+from stt_rl import stl, tubes
+from stt_rl.plan import PlanInfeasibleError, PlanSettings, plan_tube, system_of
+from stt_rl.plan.smooth import soft_robustness
+from stt_rl.stl.formula import nnf
+
+# Small planner settings: the tests check behaviour, not margins.
+FAST = PlanSettings(restarts=1, samples=64, mppi_iterations=2, refine_iterations=15, stride=0.3)
+
+FORMULAS = [
+    "G[0,1] (x >= 0.2) & F[0.5,2] (y <= 0.5)",
+    "(x >= 0.1) U[0,2] (y >= 0.6)",
+    "(x >= 0.1) R[0.3,1.5] (y <= 0.8)",
+    "F[0,1] G[0,0.5] (x - y >= 0) | G[0,2] (abs(y) <= 0.9)",
+]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.sampled_from(FORMULAS), st.sampled_from(["paper", "standard"]),
+       st.integers(0, 2 ** 31 - 1))
+def test_soft_robustness_tends_to_the_monitor(text, until, seed):
+    f = stl.parse(text, variables=("x", "y"))
+    x = np.random.default_rng(seed).uniform(-1, 1, (4, 40, 2)).astype(np.float32)
+    hard = np.asarray(stl.robustness(f, x, 0.1, variables=("x", "y"), until=until))
+    soft = np.asarray(soft_robustness(nnf(f), x, 0.1, ("x", "y"), 1e-4, until))
+    assert np.allclose(soft, hard, atol=2e-3)
+
+
+def test_soft_robustness_known_prefix_is_the_spec_so_far():
+    f = nnf(stl.parse("G[0,2] (x >= 0) & F[3,4] (x >= 5)", variables=("x",)))
+    x = np.zeros((41, 1), np.float32) + 1.0
+    # Up to 2 s only the G part is decided (the F part is optimistic): robustness 1.
+    so_far = float(soft_robustness(f, x, 0.1, ("x",), 1e-4, known=20, big=100.0))
+    assert so_far == pytest.approx(1.0, abs=1e-3)
+    whole = float(soft_robustness(f, x, 0.1, ("x",), 1e-4))
+    assert whole == pytest.approx(-4.0, abs=1e-3)
+    g = jax.grad(lambda z: soft_robustness(f, z, 0.1, ("x",), 0.1, known=20, big=100.0))(jnp.asarray(x))
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+def _spec(text, variables, horizon, initial, regions=None):
+    return stl.spec_from_dict({"variables": list(variables), "horizon": horizon, "formula": text,
+                               "regions": regions or {}, "initial": initial})
+
+
+def _check(tube, spec, env, fraction):
+    ref = tube.meta["reference"]
+    assert tube.margin > 0
+    assert tubes.verify(tube, spec) == pytest.approx(tube.margin, abs=1e-6)
+    X = np.asarray(ref["states"], np.float32)
+    U = np.asarray(ref["inputs"], np.float32)
+    assert ref["robustness"] > 0 and ref["peak_input_ratio"] <= fraction + 1e-4
+    # The reference is a true trajectory of the env's own step from the initial set's centre.
+    sysm = system_of(env, spec)
+    assert np.allclose(X[0], sysm.x0, atol=1e-6)
+    nxt = np.asarray(jax.vmap(env.flow)(jnp.asarray(X[:-1]), jnp.asarray(U)))
+    assert np.abs(nxt - X[1:]).max() < 1e-3 * max(1.0, float(np.abs(X).max()))
+    names = env.state_names
+    idx = [names.index(v) for v in spec.variables]
+    assert float(stl.robustness(spec, X[:, idx], env.dt)) == pytest.approx(ref["robustness"], abs=1e-4)
+    # The tube holds the reference and the whole initial set at t = 0.
+    lo, hi = tube.at_np(np.asarray(ref["t"]))
+    tv = [names.index(v) for v in tube.variables]
+    if tube.shape == "rect":
+        assert np.all(X[:, tv] >= lo - 1e-4) and np.all(X[:, tv] <= hi + 1e-4)
+        ilo = np.asarray([spec.initial[v][0] for v in tube.variables])
+        ihi = np.asarray([spec.initial[v][1] for v in tube.variables])
+        assert np.all(lo[0] <= ilo + 1e-5) and np.all(hi[0] >= ihi - 1e-5)
+    else:
+        assert np.all(np.linalg.norm(X[:, tv] - lo, axis=-1) <= hi + 1e-4)
+
+
+def test_turtlebot_reach_avoid_within_limits():
+    spec = _spec("G[0,3] !in(O) & F[2,3] in(G)", ("x", "y", "theta"), 3.0,
+                 {"x": [0, 0.4], "y": [0, 0.4], "theta": [-0.2, 0.2]},
+                 {"O": {"x": [1.5, 2.5], "y": [-1, 1.2]}, "G": {"x": [4, 5], "y": [-0.5, 0.5]}})
+    env = envs.dynamics("turtlebot", horizon=3.0)
+    tube = plan_tube(spec, env, shape="ball", settings=FAST)
+    _check(tube, spec, env, FAST.input_fraction)
+
+
+def test_spacecraft_spin_up_within_the_torque_ball():
+    # w3 from ~0.5 to >= 2 rad/s in 2 s needs ~75-100 N m on J3 = 100 kg m^2: inside the ball.
+    spec = _spec("F[1.5,2] (w3 >= 2.0) & G[0,2] (abs(w1) <= 0.5)", ("w1", "w2", "w3"), 2.0,
+                 {"w1": [0, 0.1], "w2": [0, 0.1], "w3": [0.4, 0.6]})
+    env = envs.dynamics("spacecraft", horizon=2.0)
+    tube = plan_tube(spec, env, shape="rect", settings=FAST)
+    _check(tube, spec, env, FAST.input_fraction)
+
+
+def test_cartpole_upright_move_within_the_force_limit():
+    spec = _spec("G[0,2] (abs(theta) <= 0.3) & F[1.5,2] (x >= 0.5)", ("x", "x_dot", "theta", "theta_dot"),
+                 2.0, {"x": [-0.05, 0.05], "x_dot": [0, 0], "theta": [-0.02, 0.02], "theta_dot": [0, 0]})
+    env = envs.dynamics("cartpole", horizon=2.0)
+    tube = plan_tube(spec, env, shape="rect", settings=FAST)
+    _check(tube, spec, env, FAST.input_fraction)
+
+
+def test_a_spec_beyond_the_input_limits_names_what_was_not_met():
+    # w3 from 0.5 to 8 rad/s in 1 s needs 750 N m on J3 = 100 kg m^2 alone: beyond 85% of 700.
+    spec = _spec("F[0.9,1] (w3 >= 8.0)", ("w1", "w2", "w3"), 1.0,
+                 {"w1": [0, 0.1], "w2": [0, 0.1], "w3": [0.4, 0.6]})
+    env = envs.dynamics("spacecraft", horizon=1.0)
+    with pytest.raises(PlanInfeasibleError) as e:
+        plan_tube(spec, env, shape="rect", settings=FAST)
+    msg = str(e.value)
+    assert "F[0.9,1]" in msg and "window [0.9, 1] s" in msg and "best robustness" in msg
+    assert e.value.best < 0 and e.value.culprits
+    assert math.isfinite(e.value.best)
