@@ -50,9 +50,9 @@ class PlanSettings:
     """Independent MPPI runs (seeds), at once."""
     window: float = 1.5
     """MPPI window, seconds (at least 10 steps)."""
-    stride: float = 0.1
+    stride: float = 0.2
     """Seconds executed between two re-plans (at least one step)."""
-    samples: int = 256
+    samples: int = 128
     """MPPI samples per iteration."""
     mppi_iterations: int = 3
     """MPPI iterations per re-plan."""
@@ -138,7 +138,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                 + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
 
     def window_objective(X, Z, known):
-        rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, st.tau[1] * rs, until,
+        # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
+        rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
                               known=known, big=1e3 * rs)
         k = jnp.minimum(known, T)
         pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units

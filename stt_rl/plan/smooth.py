@@ -23,12 +23,18 @@ __all__ = ["soft_robustness", "softmin", "softmax"]
 
 
 def softmin(a, b, tau: float):
-    """Soft minimum of two arrays: ``-tau log(exp(-a/tau) + exp(-b/tau))``."""
+    """Soft minimum of two arrays: ``-tau log(exp(-a/tau) + exp(-b/tau))``; the minimum for a
+    temperature of (the Python number) 0."""
+    if isinstance(tau, (int, float)) and tau == 0:
+        return jnp.minimum(a, b)
     return -tau * jnp.logaddexp(-a / tau, -b / tau)
 
 
 def softmax(a, b, tau: float):
-    """Soft maximum of two arrays: ``tau log(exp(a/tau) + exp(b/tau))``."""
+    """Soft maximum of two arrays: ``tau log(exp(a/tau) + exp(b/tau))``; the maximum for a
+    temperature of 0."""
+    if isinstance(tau, (int, float)) and tau == 0:
+        return jnp.maximum(a, b)
     return tau * jnp.logaddexp(a / tau, b / tau)
 
 
