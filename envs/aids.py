@@ -22,10 +22,11 @@ import numpy as np
 from brax.envs.base import Env, State
 
 from envs.base import state_indices
-from envs.wrappers import Wrapper, raw_key, select
+from envs.wrappers import TimeAugmentation, Wrapper, raw_key, select
 
 __all__ = ["TubeStarts", "TubeFeatures", "TrainingEpisodeLimit", "ActionRepeat", "tube_table",
-           "FeatureTable", "feature_table", "tube_features", "feature_step"]
+           "FeatureTable", "feature_table", "tube_features", "feature_step", "OBSERVATION_PARTS",
+           "observation_parts", "observation"]
 
 FEATURE_CLIP = 10.0  # |e| and the lookahead are clipped here: far outside the tube they saturate
 
@@ -151,6 +152,55 @@ class TubeFeatures(Wrapper):
     def observation_size(self) -> int:
         """The wrapped observation size plus the table's features."""
         return self.env.observation_size + self.table.size
+
+
+# The wrappers that append to the observation, by the name of their part. Each one's `_augment`
+# reads only state.obs (what the wrappers under it made) and info["step"], so the observation is a
+# function of (x, step) and `observation` rebuilds it with the wrappers' own code; an exported
+# policy (stt_rl.export) is built on that. A new observation part goes here, with its data in
+# stt_rl.export's policy files.
+OBSERVATION_PARTS = {"time": TimeAugmentation, "tube_features": TubeFeatures}
+
+
+def observation_parts(env: Env) -> list[tuple[str, int, Any]]:
+    """The parts of `env`'s observation in order: ("state", n, the bare env), then (name, size,
+    wrapper) for each wrapper of OBSERVATION_PARTS in the stack, innermost first. A wrapper that
+    widens the observation but is not one of them is a ValueError naming it."""
+    stack = [env]
+    while hasattr(stack[-1], "env"):
+        stack.append(stack[-1].env)
+    n = len(env.state_names)
+    if stack[-1].observation_size != n:
+        raise ValueError(f"{type(stack[-1]).__name__}: its observation ({stack[-1].observation_size}) "
+                         f"is not the physical state ({n})")
+    parts = [("state", n, stack[-1])]
+    kinds = {cls: name for name, cls in OBSERVATION_PARTS.items()}
+    for w in reversed(stack[:-1]):
+        size = int(w.observation_size) - int(w.env.observation_size)
+        name = next((k for cls, k in kinds.items() if type(w) is cls), None)
+        if name is None and size:
+            raise ValueError(f"{type(w).__name__} appends {size} entries to the observation but is not "
+                             f"in envs.aids.OBSERVATION_PARTS: an exported policy could not rebuild them")
+        if name is not None:
+            parts.append((name, size, w))
+    return parts
+
+
+def observation(env: Env):
+    """obs(x, step): `env`'s observation of physical states x [..., n] at steps `step` [...] (int),
+    as its wrappers build it (`observation_parts`, each part by the wrapper's own code)."""
+    parts = observation_parts(env)[1:]
+
+    def obs(x, step):
+        x = jnp.asarray(x, jnp.float32)
+        step = jnp.broadcast_to(jnp.asarray(step, jnp.int32), x.shape[:-1])
+        zero = jnp.zeros(x.shape[:-1], jnp.float32)
+        state = State(pipeline_state=None, obs=x, reward=zero, done=zero, metrics={}, info={"step": step})
+        for _, _, w in parts:
+            state = w._augment(state)
+        return state.obs
+
+    return obs
 
 
 class TubeStarts(Wrapper):

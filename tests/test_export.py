@@ -1,0 +1,399 @@
+"""Export and inference of a trained controller (stt_rl.export, stt_rl.load_policy).
+
+Two tiny runs are trained once per test session (shared by the xdist workers through a lock):
+the quick start (turtlebot, ball tube, the time feature only) and the spacecraft (rect tube, tube
+features with a lookahead, layer norm, action repeat 2). Each is exported through the CLI; then:
+- the observation that stt_rl.export rebuilds from (x, t) is the env stack's own, on rollouts;
+- load_policy(DIR) and the jax.export artifact agree with the in-trainer actor to 1e-6 (of the
+  input range) on 1000 random (x, t) and on 1000 (x, t) of env rollouts, observation from the env;
+- 1000 closed-loop rollouts of the exported pi from the evaluator's initial states reproduce
+  eval.json's satisfaction exactly, and eval.npz's robustness and states;
+- importing stt_rl.policy loads none of the training stack; with STT_RL_TEST_FRESH_VENV=1 (slow),
+  load_policy runs in a fresh venv that has only jax and numpy.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import stt_rl
+from envs import aids
+from envs.wrappers import Wrapper
+from stt_rl import checkpoint as ckpt
+from stt_rl import cli, stl, tubes
+from stt_rl import export as export_mod
+from stt_rl import policy as policy_mod
+from stt_rl import task as task_mod
+from stt_rl.config import ConfigError
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+EXP = ROOT / "experiments"
+TINY = ["sac.num_envs=16", "sac.batch_size=32", "sac.updates_per_step=1", "sac.hidden_sizes=[32,32]",
+        "sac.learning_starts=320", "sac.buffer_size=4000", "run.total_steps=1600", "run.eval_every=1600",
+        "run.eval_episodes=16", "run.final_eval_episodes=1000", "run.keep_checkpoints=1",
+        "run.tensorboard=false", "run.figures=false", "run.progress=false"]
+RUNS = {
+    "quickstart": (EXP / "quickstart.toml", []),
+    "spacecraft": (EXP / "spacecraft.toml", ["aids.tube_lookahead=[0.5]", "sac.layer_norm=true",
+                                             "aids.action_repeat=2"]),
+}
+TOL = 1e-6  # on the normalized action: u over the input set's half-range (box) or radius (ball)
+
+
+def _shared_dir(tmp_path_factory, worker_id) -> pathlib.Path:
+    # One folder for all xdist workers of this session (xdist's documented pattern).
+    base = tmp_path_factory.getbasetemp()
+    return base if worker_id == "master" else base.parent
+
+
+def _train_and_export(root: pathlib.Path, name: str) -> pathlib.Path:
+    from stt_rl.evaluate import evaluate_run
+    from stt_rl.train import train
+
+    run, out = root / f"run_{name}", root / f"export_{name}"
+    path, extra = RUNS[name]
+    cfg = task_mod.load_config(str(path), TINY + extra + [f"run.out_dir={run}"])
+    train(cfg, str(run))
+    evaluate_run(str(run), figures=False)  # eval.json and eval.npz of the best checkpoint, 1000 rollouts
+    assert export_mod.main([str(run), "-o", str(out)]) == 0
+    return root
+
+
+@pytest.fixture(scope="session", params=sorted(RUNS))
+def run(request, tmp_path_factory, worker_id):
+    """(run dir, export dir, cfg, task, trainer, actor params) of a tiny trained run."""
+    name = request.param
+    root = _shared_dir(tmp_path_factory, worker_id)
+    with open(root / f"export_test_{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / f"export_{name}" / policy_mod.POLICY_FILE).is_file():
+            _train_and_export(root, name)
+    run_dir, out = root / f"run_{name}", root / f"export_{name}"
+    cfg = task_mod.load_config(str(run_dir / "config.toml"))
+    task = task_mod.build_task(cfg, run_dir=str(run_dir))
+    trainer = task_mod.build_trainer(cfg, task.train_env)
+    mgr = ckpt.Checkpointer(run_dir / "checkpoints")
+    try:
+        state, _ = mgr.restore(trainer, which="best")
+    finally:
+        mgr.close()
+    return run_dir, out, cfg, task, trainer, jax.device_get(trainer.seed_params(state, 0))
+
+
+def _half(input_set: dict):
+    if input_set["kind"] == "box":
+        return 0.5 * (np.asarray(input_set["high"]) - np.asarray(input_set["low"]))
+    return float(input_set["radius"])
+
+
+def _gap(u, v, input_set) -> float:
+    return float(np.max(np.abs(np.asarray(u, np.float64) - np.asarray(v, np.float64)) / _half(input_set)))
+
+
+def _random_rollouts(env, key, episodes: int):
+    """(x [N*T, n], step [N*T], obs [N*T, obs_size]) along rollouts of uniform random actions."""
+    n, T, m = len(env.state_names), int(env.num_steps), int(env.action_size)
+
+    @jax.jit
+    def go(key):
+        k0, k1 = jax.random.split(key)
+        s0 = jax.vmap(env.reset)(jax.random.split(k0, episodes))
+
+        def body(s, k):
+            a = jax.random.uniform(k, (episodes, m), jnp.float32, -1.0, 1.0)
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.obs, s.info["step"])
+
+        _, (obs, step) = jax.lax.scan(body, s0, jax.random.split(k1, T))
+        obs = jnp.concatenate([s0.obs[None], obs]).reshape(-1, env.observation_size)
+        step = jnp.concatenate([s0.info["step"][None], step]).reshape(-1)
+        return obs[:, :n], step, obs
+
+    return [np.asarray(v) for v in go(key)]
+
+
+# --------------------------------------------------------------------------- the observation
+
+
+def test_observation_is_the_env_stacks(run):
+    _, _, cfg, task, _, _ = run
+    env = task.env
+    x, step, obs = _random_rollouts(env, jax.random.PRNGKey(1), 8)
+    rebuilt = np.asarray(jax.jit(aids.observation(env))(x, step))
+    assert rebuilt.shape == obs.shape and np.isfinite(obs).all()
+    np.testing.assert_allclose(rebuilt, obs, rtol=0, atol=1e-6)
+    names = [p[0] for p in aids.observation_parts(env)]
+    assert names == ["state", "time"] + (["tube_features"] if cfg.aids.tube_features else [])
+
+
+def test_an_unknown_observation_part_is_an_error(run):
+    class Extra(Wrapper):  # appends one entry that no export could rebuild
+        @property
+        def observation_size(self):
+            return self.env.observation_size + 1
+
+    with pytest.raises(ValueError, match="Extra appends 1 entries .*OBSERVATION_PARTS"):
+        aids.observation_parts(Extra(run[3].env))
+
+
+# --------------------------------------------------------------------------- agreement with the actor
+
+
+def test_exported_policy_agrees_with_the_actor(run):
+    _, out, _, task, trainer, params = run
+    env = task.env
+    to_input = jax.jit(lambda obs: env.input_limit.to_physical(trainer.policy(params, obs)))
+    observe = jax.jit(aids.observation(env))
+    pi, pi_exported = stt_rl.load_policy(out), stt_rl.load_policy(out, exported=True)
+    input_set = pi.input_set
+    # 1000 random (x, t), t off the step grid and past both ends of the horizon
+    x, t = export_mod.sample_points(task, jax.random.PRNGKey(7), 1000)
+    k = np.clip(np.round(t / np.float32(env.dt)), 0, env.num_steps).astype(np.int32)
+    want = np.asarray(to_input(observe(x, k)))
+    for p in (pi, pi_exported):
+        u = np.asarray(p(x, t))
+        assert u.shape == (1000, env.action_size) and _gap(u, want, input_set) <= TOL
+    # 1000 (x, t) of env rollouts, the actor on the env's own observation
+    xs, steps, obs = _random_rollouts(env, jax.random.PRNGKey(3), -(-1000 // (env.num_steps + 1)))
+    xs, steps, obs = xs[:1000], steps[:1000], obs[:1000]
+    want = np.asarray(to_input(obs))
+    for p in (pi, pi_exported):
+        assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOL
+    # inside the input set, for any state
+    limit = env.input_limit
+    assert bool(np.all(limit.contains(np.asarray(pi(x * 10.0, t)))))
+
+
+def test_a_single_state_and_shape_errors(run):
+    _, out, _, task, _, _ = run
+    pi = stt_rl.load_policy(out)
+    n, m = len(pi.state_names), pi.action_size
+    x, t = export_mod.sample_points(task, jax.random.PRNGKey(0), 5)
+    u = np.asarray(pi(x, t))
+    assert _gap(pi(x[2], t[2]), u[2], pi.input_set) <= TOL  # another batch size: other roundings
+    assert np.asarray(pi(x[2], float(t[2]))).shape == (m,)
+    np.testing.assert_array_equal(np.asarray(pi(x, t[1])), np.asarray(pi(x, np.full(5, t[1]))))
+    assert np.asarray(jax.jit(pi)(x, t)).shape == (5, m)  # traceable
+    with pytest.raises(ValueError, match=f"x must be \\[n\\] or \\[B, n\\] with n = {n}"):
+        pi(np.zeros((5, n + 1)), t)
+    with pytest.raises(ValueError, match="t must be a scalar or \\[B\\] with B = 5"):
+        pi(x, np.zeros(4))
+
+
+# --------------------------------------------------------------------------- closed loop
+
+
+class _PassThrough:
+    """The env's input map replaced: the dynamics get pi's physical u as it is."""
+
+    kind = "passthrough"
+
+    def __init__(self, dim: int):
+        self.dim = dim
+
+    def to_physical(self, u):
+        return jnp.asarray(u, jnp.float32)
+
+
+def test_rollouts_of_the_exported_policy_reproduce_eval_json(run):
+    run_dir, out, cfg, task, _, _ = run
+    ev = json.loads((run_dir / "eval.json").read_text())
+    npz = np.load(run_dir / "eval.npz")
+    pi = stt_rl.load_policy(out)
+    assert ev["episodes"] == 1000 and pi.meta["source"]["env_steps"] == ev["checkpoint_env_steps"]
+    env = task_mod.make_env(cfg, task.spec, task.tube, training=False)
+    bare = env
+    while hasattr(bare, "env"):
+        bare = bare.env
+    bare.input_set = _PassThrough(bare.input_set.dim)
+    T, k, dt = int(env.num_steps), pi.action_repeat, np.float32(env.dt)
+    names = tuple(env.state_names)
+    # the evaluator's initial states: stt_rl.evaluate's key, split over the episodes
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.run.seed), 0x5EED)
+
+    @jax.jit
+    def rollouts(key):
+        s0 = jax.vmap(env.reset)(jax.random.split(key, 1000))
+
+        def body(carry, i):
+            s, held = carry
+            x = s.obs[:, :len(names)]
+            u = jnp.where(i % k == 0, pi(x, s.info["step"].astype(jnp.float32) * dt), held)
+            s = jax.vmap(env.step)(s, u)
+            return (s, u), s.obs[:, :len(names)]
+
+        held = jnp.zeros((1000, pi.action_size), jnp.float32)
+        _, xs = jax.lax.scan(body, (s0, held), jnp.arange(T))
+        return jnp.swapaxes(jnp.concatenate([s0.obs[None, :, :len(names)], xs]), 0, 1)
+
+    states = np.asarray(rollouts(key))
+    signal = states[..., [names.index(v) for v in task.spec.variables]]
+    rob = np.asarray(stl.robustness(task.spec.formula, signal, float(env.dt), variables=tuple(task.spec.variables),
+                                    until=cfg.spec.until))
+    assert np.array_equal(rob > 0, npz["satisfied"])
+    assert float(np.mean(rob > 0)) == ev["satisfaction"]
+    np.testing.assert_allclose(rob, npz["robustness"], rtol=0, atol=1e-3)
+    # The same actor compiled into two programs rounds u apart by a few float32 ulps (5 ulps of
+    # 700 N m for the spacecraft: its own evaluator against its policy jitted alone), and the
+    # spacecraft's Euler equations grow that to 2e-4 rad/s in 2 s and ~0.1 rad/s in 15 s; the
+    # turtlebot's keep it under 1e-4.
+    steps = T + 1 if cfg.env.name == "turtlebot" else 21
+    np.testing.assert_allclose(states[:, :steps], npz["states"][:, :steps], rtol=0, atol=1e-3)
+
+
+# --------------------------------------------------------------------------- the files
+
+
+def test_the_export_directory(run):
+    run_dir, out, cfg, task, trainer, params = run
+    meta = json.loads((out / policy_mod.POLICY_FILE).read_text())
+    env = task.env
+    assert meta["state_names"] == list(env.state_names) and meta["dt"] == env.dt
+    assert meta["horizon"] == env.horizon and meta["input"] == env.input_limit.describe()
+    assert meta["action_repeat"] == trainer.action_repeat
+    assert meta["network"]["hidden_sizes"] == [32, 32] and meta["network"]["layer_norm"] == cfg.sac.layer_norm
+    assert meta["observation"]["size"] == env.observation_size
+    if cfg.aids.tube_features:
+        part = meta["observation"]["parts"][-1]
+        assert part["name"] == "tube_features" and part["lookahead"] == [0.5]
+        assert part["size"] == 3 * len(task.tube.variables)
+    src = meta["source"]
+    ck_meta = ckpt.Checkpointer(run_dir / "checkpoints")
+    try:
+        best = ck_meta.meta(ck_meta.best_step())
+    finally:
+        ck_meta.close()
+    assert src["env_steps"] == best["env_steps"] and src["eval_satisfaction"] == best["eval_satisfaction"]
+    ev = json.loads((run_dir / "eval.json").read_text())
+    assert src["final_eval"]["satisfaction"] == ev["satisfaction"]
+    assert meta["versions"]["jax"] == jax.__version__ and meta["versions"]["stt_rl"] == stt_rl.__version__
+    assert meta["check"]["passed"] and meta["check"]["samples"] == 1000
+    assert set(meta["function"]["platforms"]) >= {"cpu"}
+    # the spec reads back; the tube is the run's
+    spec = stl.spec_from_dict({k: v for k, v in meta["spec"].items() if k != "until"})
+    assert str(spec.formula) == str(task.spec.formula) and spec.initial == task.spec.initial
+    t = jnp.linspace(0.0, env.horizon, 11)
+    for a, b in zip(tubes.load(out / "tube.json").at(t), task.tube.at(t)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the actor's parameters, by name, in orbax and in the npz, are the checkpoint's
+    restored = export_mod.load_actor_params(str(out))
+    with np.load(out / policy_mod.ARRAYS_FILE) as z:
+        for path, v in jax.tree_util.tree_flatten_with_path(params)[0]:
+            name = "/".join(str(p.key) for p in path)
+            np.testing.assert_array_equal(z["actor/" + name], v)
+            leaf = restored
+            for p in path:
+                leaf = leaf[p.key]
+            np.testing.assert_array_equal(np.asarray(leaf), v)
+    assert not [p for p in os.listdir(out) if "buffer" in p or "critic" in p]
+
+
+def test_export_cli_errors_and_a_second_export(run, tmp_path, capsys):
+    run_dir, out, *_ = run
+    assert export_mod.main([str(tmp_path), "-o", str(tmp_path / "e")]) == 2
+    assert "not a run directory" in capsys.readouterr().err
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    assert export_mod.main([str(run_dir), "-o", str(tmp_path / "busy")]) == 2
+    assert "holds files but no exported policy" in capsys.readouterr().err
+    assert export_mod.main([str(run_dir), "-o", str(tmp_path / "e"), "--checkpoint", "7"]) == 2
+    assert "no checkpoint at 7 env steps" in capsys.readouterr().err
+    assert export_mod.main([str(run_dir), "-o", str(tmp_path / "e"), "--seed-index", "3"]) == 2
+    assert "--seed-index 3" in capsys.readouterr().err
+    # through the console script, into a fresh folder, then over that export again
+    for _ in range(2):
+        assert cli.main(["export", str(run_dir), "-o", str(tmp_path / "e"), "--checkpoint", "last",
+                         "--check-samples", "64"]) == 0
+    assert "agrees with the actor on 64 random (x, t)" in capsys.readouterr().out
+    x, t = export_mod.sample_points(run[3], jax.random.PRNGKey(5), 32)
+    np.testing.assert_array_equal(np.asarray(stt_rl.load_policy(tmp_path / "e")(x, t)),
+                                  np.asarray(stt_rl.load_policy(out)(x, t)))  # one checkpoint: best = last
+
+
+def test_load_policy_of_a_directory_that_is_no_export(tmp_path):
+    with pytest.raises(policy_mod.PolicyError, match="no such directory"):
+        stt_rl.load_policy(tmp_path / "none")
+    with pytest.raises(policy_mod.PolicyError, match="not an exported policy .*stt_rl.export"):
+        stt_rl.load_policy(tmp_path)
+    (tmp_path / "policy.json").write_text('{"schema": "something else"}')
+    with pytest.raises(policy_mod.PolicyError, match="not an stt-rl policy file"):
+        stt_rl.load_policy(tmp_path)
+    (tmp_path / "policy.json").write_text('{"schema": "stt-rl/policy", "schema_version": 99}')
+    with pytest.raises(policy_mod.PolicyError, match="schema_version 99"):
+        stt_rl.load_policy(tmp_path)
+
+
+# --------------------------------------------------------------------------- light to load
+
+
+_PROBE = """
+import sys, time
+t0 = time.perf_counter()
+import stt_rl
+light = "jax" not in sys.modules
+from stt_rl.policy import load_policy
+heavy = [m for m in ("brax", "flax", "optax", "orbax", "orbax.checkpoint", "mujoco", "envs", "stt_rl.sac",
+                     "stt_rl.sac.buffer", "stt_rl.task") if m in sys.modules]
+print(light, heavy)
+"""
+
+
+def test_importing_the_policy_loads_no_training_stack():
+    p = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split("\n")[0] == "True []", p.stdout
+
+
+@pytest.mark.skipif(os.environ.get("STT_RL_TEST_FRESH_VENV") != "1",
+                    reason="slow (a venv and a pip install): set STT_RL_TEST_FRESH_VENV=1")
+def test_load_policy_in_a_fresh_venv_with_only_jax_and_numpy(run, tmp_path):
+    _, out, _, task, _, _ = run
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    py = venv / "bin" / "python"
+    pins = [f"jax=={jax.__version__}", f"jaxlib=={jax.__version__}", f"numpy=={np.__version__}"]
+    subprocess.run([str(py), "-m", "pip", "install", "-q", *pins], check=True, timeout=900)
+    x, t = export_mod.sample_points(task, jax.random.PRNGKey(11), 100)
+    np.savez(tmp_path / "xt.npz", x=x, t=t)
+    script = textwrap.dedent(f"""
+        import sys, time
+        import numpy as np
+        t0 = time.perf_counter()
+        import stt_rl
+        pi = stt_rl.load_policy({str(out)!r})
+        t1 = time.perf_counter()
+        z = np.load({str(tmp_path / 'xt.npz')!r})
+        np.save({str(tmp_path / 'u.npy')!r}, np.asarray(pi(z["x"], z["t"])))
+        t2 = time.perf_counter()
+        try:
+            stt_rl.load_policy({str(out)!r}, exported=True)
+            exported = "loaded"
+        except stt_rl.policy.PolicyError as e:
+            exported = str(e)
+        import importlib.util
+        print({{"load_s": t1 - t0, "first_call_s": t2 - t1, "exported": exported,
+               "others": [m for m in ("brax", "flax", "optax", "orbax", "mujoco", "flatbuffers")
+                          if importlib.util.find_spec(m)]}})
+    """)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["PYTHONPATH"] = str(ROOT)
+    t0 = time.time()
+    p = subprocess.run([str(py), "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert p.returncode == 0, p.stderr
+    report = eval(p.stdout.strip().splitlines()[-1])
+    print(report, f"{time.time() - t0:.1f} s")
+    assert report["others"] == [], report  # only jax (with its own dependencies) and numpy
+    assert "needs the flatbuffers package" in report["exported"]
+    want = np.asarray(stt_rl.load_policy(out)(x, t))
+    assert _gap(np.load(tmp_path / "u.npy"), want, stt_rl.load_policy(out).input_set) <= TOL
