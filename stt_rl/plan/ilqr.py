@@ -25,12 +25,15 @@ _ALPHAS = (1.0, 0.5, 0.25, 0.1, 0.03)
 _TRUST = (0.5, 1.0, 2.0, 4.0, 8.0)  # trust-region factor after accepting each step length
 
 
-def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0):
+def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, curvature=None):
     """Maximize ``objective(X [T+1, n], Z [T, m], tau)``, one iteration per temperature in
     ``taus``, from the trajectory (X, Z) (X[0] the start). The first rollout follows it in closed
     loop, u = sat(bounded(Z_k) - gains_k (x - X_k)) with ``gains`` [T, m, n] (a TVLQR along it),
     so an unstable system that drifts from a nominal by rounding does not fall. ``scales`` [n]
-    normalizes the states in the trust region. Returns (X, Z, J per iteration)."""
+    normalizes the states in the trust region; ``curvature`` [n] (optional) is the objective's
+    own curvature -d2J/dx2 per step (diagonal; a quadratic tracking term's), added to the trust
+    region's, so that a tracking problem takes Gauss-Newton steps. Returns (X, Z, J per
+    iteration)."""
     s = jnp.asarray(scales, jnp.float32)
     W = jnp.diag(1.0 / s ** 2)
     V = jnp.eye(system.m, dtype=jnp.float32)
@@ -53,7 +56,8 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0):
         gx, gz = jax.grad(objective, argnums=(0, 1))(X, Z, tau)
         A = jax.vmap(jax.jacfwd(step_z, 0))(X[:-1], Z)
         B = jax.vmap(jax.jacfwd(step_z, 1))(X[:-1], Z)
-        kff, K = riccati_step(A, B, gx, gz, tr * W, tr * V)
+        Wk = tr * W if curvature is None else tr * W + jnp.diag(jnp.asarray(curvature, jnp.float32))
+        kff, K = riccati_step(A, B, gx, gz, Wk, tr * V)
         Xs, Zs = jax.vmap(lambda a: rollout(Z, X, kff, K, a))(alphas)
         Js = jax.vmap(lambda x, z: objective(x, z, tau))(Xs, Zs)
         Js = jnp.where(jnp.isfinite(Js), Js, -jnp.inf)

@@ -44,12 +44,14 @@ def closed_loop(system, X, U, K, x0, fraction: float = 1.0):
 def riccati_step(A, B, gx, gz, W, V):
     """The best step of max sum_k g_x.dx_k + g_z.dz_k - 1/2 dx_k'W dx_k - 1/2 dz_k'V dz_k subject
     to dx_{k+1} = A_k dx_k + B_k dz_k, dx_0 = 0 (A [T, n, n], B [T, n, m], gx [T+1, n],
-    gz [T, m]; W [n, n] and V [m, m] proximal weights): feed-forward k [T, m] and feedback
-    K [T, m, n], the step being dz_k = k_k + K_k dx_k."""
+    gz [T, m]; W [n, n] or per step [T+1, n, n] and V [m, m] the curvature: proximal weights,
+    plus the objective's own where it has one): feed-forward k [T, m] and feedback K [T, m, n],
+    the step being dz_k = k_k + K_k dx_k."""
+    W = jnp.broadcast_to(W, (gx.shape[0],) + W.shape[-2:])
 
     def back(c, xs):
         P, p = c
-        a, b, qx, qz = xs
+        a, b, qx, qz, W = xs
         Qx, Qu = -qx + a.T @ p, -qz + b.T @ p
         Quu = V + b.T @ P @ b
         Qux = b.T @ P @ a
@@ -60,5 +62,5 @@ def riccati_step(A, B, gx, gz, W, V):
         p = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
         return (0.5 * (P + P.T), p), (k, K)
 
-    _, (k, K) = lax.scan(back, (W, -gx[-1]), (A, B, gx[:-1], gz), reverse=True)
+    _, (k, K) = lax.scan(back, (W[-1], -gx[-1]), (A, B, gx[:-1], gz, W[:-1]), reverse=True)
     return k, K

@@ -61,6 +61,12 @@ class PlanSettings:
     pull: float = 0.1
     """Weight of the pull of the window's end towards the warm start: the squared distance in
     the tube's variables, over the squared robustness scale."""
+    track_iterations: int = 30
+    """Gauss-Newton iLQR iterations that track the warm start first; when that already
+    satisfies the spec, MPPI is skipped (0: always sample)."""
+    accept_share: float = 0.5
+    """Tracking the warm start is enough when it keeps this share of the warm start's own
+    robustness (the MILP centre's, dynamics ignored)."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
@@ -155,26 +161,62 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     taus = jnp.asarray(rs * np.geomspace(st.tau[0], st.tau[1], max(st.refine_iterations, 1)),
                        jnp.float32)
 
-    def one(key):
+    Q = st.lqr_q * jnp.diag(1.0 / s ** 2)
+    Rm = st.lqr_r * jnp.diag(1.0 / ul ** 2)
+
+    def polish(X, Z):
+        """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop."""
+        if st.refine_iterations <= 0:
+            return X, Z
+        K = tvlqr(system.step, X, system.bounded(Z), Q, Rm)
+        X, Z, _ = refine(objective, system, X, jnp.clip(Z, -2.5, 2.5), K, taus=taus, scales=s)
+        return X, Z
+
+    def tracking(X, Z, tau):
+        d = pull_w * (X - g) / rs
+        return -0.5 * jnp.sum(d * d) - st.effort * effort(Z)
+
+    @jax.jit
+    def track_then_polish():
+        """Stage 0: Gauss-Newton iLQR tracking of the warm start (enough where the warm start is
+        a path the system can follow), then the polish."""
+        Z = jnp.zeros((T, system.m), jnp.float32)
+        X = jnp.zeros((T + 1, n), jnp.float32).at[0].set(x0)
+        zero = jnp.zeros((T, system.m, n), jnp.float32)
+        Xt, Zt, _ = refine(tracking, system, X, Z, zero, taus=jnp.zeros(st.track_iterations),
+                           scales=s, curvature=pull_w / rs ** 2)
+        return (Xt, Zt) + polish(Xt, Zt)
+
+    @jax.jit
+    @jax.vmap
+    def sample_then_polish(key):
+        """Stages 1 and 2: receding-horizon MPPI, then the polish."""
         X, Z = mppi(window_objective, system, x0, T, window=H, stride=Rs, samples=st.samples,
                     iterations=st.mppi_iterations, noise=st.noise, key=key)
-        if st.refine_iterations <= 0:
-            return X, Z, X, Z
-        K = tvlqr(system.step, X, system.bounded(Z), st.lqr_q * jnp.diag(1.0 / s ** 2),
-                  st.lqr_r * jnp.diag(1.0 / ul ** 2))
-        Xr, Zr, _ = refine(objective, system, X, jnp.clip(Z, -2.5, 2.5), K, taus=taus, scales=s)
-        return X, Z, Xr, Zr
+        return (X, Z) + polish(X, Z)
 
-    keys = jax.random.split(jax.random.PRNGKey(st.seed), st.restarts)
-    Xm, Zm, Xr, Zr = jax.jit(jax.vmap(one))(keys)
-    Xc = jnp.concatenate([Xm, Xr], 0)
-    Zc = jnp.concatenate([Zm, Zr], 0)
-    rho = np.asarray(monitor(spec.formula, Xc[..., idx], dt, variables=svars, until=until))
-    rho = np.where(np.isfinite(rho), rho, -np.inf)
+    def judge(Xs):
+        r = np.asarray(monitor(spec.formula, Xs[..., idx], dt, variables=svars, until=until))
+        return np.where(np.isfinite(r), r, -np.inf)
+
+    cands_X, cands_Z = [], []
+    if st.track_iterations > 0:
+        Xt, Zt, Xp, Zp = track_then_polish()
+        cands_X += [Xt, Xp]
+        cands_Z += [Zt, Zp]
+    # Sampling only where tracking the warm start did not keep half of its robustness (the
+    # dynamics-agnostic plan's): a system that can follow the MILP's centre needs no search.
+    if not cands_X or np.max(judge(jnp.stack(cands_X))) < st.accept_share * max(r0, 0.0) or \
+            np.max(judge(jnp.stack(cands_X))) <= 0:
+        keys = jax.random.split(jax.random.PRNGKey(st.seed), st.restarts)
+        Xm, Zm, Xr, Zr = sample_then_polish(keys)
+        cands_X += list(Xm) + list(Xr)
+        cands_Z += list(Zm) + list(Zr)
+    Xc, Zc = jnp.stack(cands_X), jnp.stack(cands_Z)
+    rho = judge(Xc)
     best = int(np.argmax(rho))
     X, U = Xc[best], system.bounded(Zc[best])
-    K = tvlqr(system.step, X, U, st.lqr_q * jnp.diag(1.0 / s ** 2),
-              st.lqr_r * jnp.diag(1.0 / ul ** 2))
+    K = tvlqr(system.step, X, U, Q, Rm)
     u = np.asarray(U, np.float64)
     return Reference(
         t=np.arange(T + 1) * dt, states=np.asarray(X, np.float64), inputs=u,
