@@ -73,11 +73,11 @@ def policy_function(task, trainer, params) -> Callable:
     k = round(t / dt) clipped to [0, num_steps], its mean action mapped onto the input set."""
     env = task.env
     observe = aids.observation(env)
-    step = policy_mod._step(float(env.dt), int(env.num_steps))
+    dt, num_steps = float(env.dt), int(env.num_steps)
     to_input = env.input_limit.to_physical
 
     def pi(x, t):
-        return to_input(trainer.policy(params, observe(x, step(t))))
+        return to_input(trainer.policy(params, observe(x, policy_mod.step_of(t, dt, num_steps))))
 
     return pi
 
@@ -230,8 +230,10 @@ def _check(out_dir: str, pi: Callable, task, cfg, count: int, seed: int) -> dict
     x, t = sample_points(task, jax.random.PRNGKey(seed), count, obs_scale=cfg.sac.obs_scale)
     want = np.asarray(jax.jit(pi)(x, t))
     input_set = task.env.input_limit.describe()
-    gaps = {name: _normalized_gap(policy_mod.load_policy(out_dir, exported=exported)(x, t), want, input_set)
-            for name, exported in (("load_policy", False), ("jax_export", True))}
+    pol, exp = policy_mod.load_policy(out_dir), policy_mod.load_policy(out_dir, exported=True)
+    got = {"load_policy_numpy": pol(x, t), "load_policy_jax": pol(jnp.asarray(x), jnp.asarray(t)),
+           "jax_export": exp(x, t)}
+    gaps = {name: _normalized_gap(u, want, input_set) for name, u in got.items()}
     result = {"samples": int(count), "seed": int(seed), "tolerance": CHECK_TOLERANCE,
               "max_normalized_gap": gaps, "passed": all(g <= CHECK_TOLERANCE for g in gaps.values())}
     if not result["passed"]:
@@ -249,6 +251,7 @@ def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_ind
         raise ConfigError(f"{run_dir}: not a run directory (no config.toml)")
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     task = task_mod.build_task(cfg, run_dir=run_dir)
+    cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)  # the checkpoint's pytree
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     try:

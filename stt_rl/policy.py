@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import export as jax_export
 
-__all__ = ["load_policy", "Policy", "PolicyError", "POLICY_FILE", "ARRAYS_FILE", "EXPORT_FILE",
+__all__ = ["load_policy", "Policy", "PolicyError", "step_of", "POLICY_FILE", "ARRAYS_FILE", "EXPORT_FILE",
            "SCHEMA", "SCHEMA_VERSION"]
 
 POLICY_FILE = "policy.json"
@@ -64,26 +64,27 @@ def _read(directory: str) -> dict:
 
 
 # --------------------------------------------------------------------------- the observation
+# Every function below is written once for both array modules: `xp` is numpy (concrete inputs:
+# no compilation, microseconds a call) or jax.numpy (under jit, traceable).
 
 
 def _time_part(part: dict, arrays: dict) -> Callable:
     scale = np.float32(part["scale"])  # dt / t_f, rounded to float32 as TimeAugmentation does
-    return lambda x, k: (k.astype(jnp.float32) * scale)[..., None]
+    return lambda xp, x, k: (k.astype(np.float32) * scale)[..., None]
 
 
 def _tube_part(part: dict, arrays: dict) -> Callable:
     pre = f"obs/{part['name']}/"
     index = np.asarray(arrays[pre + "index"], np.int32)
-    centre, half, rate, ahead = (jnp.asarray(arrays[pre + k], jnp.float32)
-                                 for k in ("centre", "half", "rate", "ahead"))
-    clip = float(part["clip"])
+    centre, half, rate, ahead = (np.asarray(arrays[pre + k], np.float32) for k in ("centre", "half", "rate", "ahead"))
+    clip = np.float32(part["clip"])
 
-    def features(x, k):  # envs.aids.tube_features
-        e = (x[..., index] - centre[k]) / half[k]
-        parts = [jnp.clip(e, -clip, clip), rate[k]]
+    def features(xp, x, k):  # envs.aids.tube_features
+        e = (x[..., index] - xp.asarray(centre)[k]) / xp.asarray(half)[k]
+        parts = [xp.clip(e, -clip, clip), xp.asarray(rate)[k]]
         if ahead.shape[-1]:
-            parts.append(jnp.clip(ahead[k], -clip, clip))
-        return jnp.concatenate(parts, axis=-1)
+            parts.append(xp.clip(xp.asarray(ahead)[k], -clip, clip))
+        return xp.concatenate(parts, axis=-1)
 
     return features
 
@@ -93,7 +94,7 @@ _PARTS = {"time": _time_part, "tube_features": _tube_part}
 
 
 def _observation(meta: dict, arrays: dict) -> Callable:
-    """obs(x, k) of policy.json's observation parts."""
+    """obs(xp, x, k) of policy.json's observation parts."""
     parts = meta["observation"]["parts"]
     if not parts or parts[0]["name"] != "state":
         raise PolicyError(f"{POLICY_FILE}: observation.parts must start with the state")
@@ -102,11 +103,12 @@ def _observation(meta: dict, arrays: dict) -> Callable:
         raise PolicyError(f"{POLICY_FILE}: observation part {unknown[0]!r} is not known to this stt-rl "
                           f"(known: {', '.join(_PARTS)}); load it with exported=True")
     builders = [_PARTS[p["name"]](p, arrays) for p in parts[1:]]
+    return lambda xp, x, k: xp.concatenate([x] + [b(xp, x, k) for b in builders], axis=-1)
 
-    def obs(x, k):
-        return jnp.concatenate([x] + [b(x, k) for b in builders], axis=-1)
 
-    return obs
+def step_of(t, dt: float, num_steps: int, xp=jnp):
+    """The step k = round(t / dt) of times t (seconds), clipped to [0, num_steps], int32."""
+    return xp.clip(xp.round(t / np.float32(dt)).astype(np.int32), 0, int(num_steps))
 
 
 # --------------------------------------------------------------------------- the actor
@@ -117,7 +119,7 @@ def _layers(arrays: dict, hidden: int, layer_norm: bool) -> list:
     the flax names of the actor's MLP (Dense_i, LayerNorm_i)."""
     pre = "actor/params/MLP_0/"
     try:
-        get = lambda name: jnp.asarray(arrays[pre + name], jnp.float32)
+        get = lambda name: np.asarray(arrays[pre + name], np.float32)
         out = []
         for i in range(hidden):
             ln = (get(f"LayerNorm_{i}/scale"), get(f"LayerNorm_{i}/bias")) if layer_norm else (None, None)
@@ -128,25 +130,30 @@ def _layers(arrays: dict, hidden: int, layer_norm: bool) -> list:
     return out
 
 
+def _rsqrt(xp, v):
+    return jax.lax.rsqrt(v) if xp is jnp else np.float32(1.0) / np.sqrt(v)
+
+
 def _actor(meta: dict, arrays: dict) -> Callable:
-    """a(features): the actor's mean action squashed into [-1, 1]^m (stt_rl.sac.networks.Actor)."""
+    """a(xp, features): the actor's mean action squashed into [-1, 1]^m (stt_rl.sac.networks.Actor)."""
     net = meta["network"]
     layers = _layers(arrays, len(net["hidden_sizes"]), bool(net["layer_norm"]))
     m = int(net["action_size"])
     if layers[-1][0].shape[-1] != 2 * m:  # the head is [mean, log_std]
         raise PolicyError(f"{ARRAYS_FILE}: the actor's head has {layers[-1][0].shape[-1]} outputs, "
                           f"expected {2 * m} for {m} inputs")
+    eps = np.float32(_LN_EPS)
 
-    def act(h):
+    def act(xp, h):
         for kernel, bias, ln_scale, ln_bias in layers[:-1]:
             h = h @ kernel + bias
             if ln_scale is not None:  # flax's LayerNorm: fast variance, then scale and bias
-                mu = jnp.mean(h, axis=-1, keepdims=True)
-                var = jnp.maximum(0.0, jnp.mean(h * h, axis=-1, keepdims=True) - mu * mu)
-                h = (h - mu) * (jax.lax.rsqrt(var + _LN_EPS) * ln_scale) + ln_bias
-            h = jax.nn.relu(h)
+                mu = xp.mean(h, axis=-1, keepdims=True)
+                var = xp.maximum(np.float32(0.0), xp.mean(h * h, axis=-1, keepdims=True) - mu * mu)
+                h = (h - mu) * (_rsqrt(xp, var + eps) * ln_scale) + ln_bias
+            h = xp.maximum(h, np.float32(0.0))
         kernel, bias = layers[-1]
-        return jnp.tanh((h @ kernel + bias)[..., :m])
+        return xp.tanh((h @ kernel + bias)[..., :m])
 
     return act
 
@@ -159,9 +166,9 @@ def _features(meta: dict) -> Callable:
     identity = not net["obs_offset"] and not net["obs_scale"]
     time_aware = bool(net["time_aware"])
 
-    def features(obs):
+    def features(xp, obs):
         x = obs[..., :n] if identity else (obs[..., :n] - off) / scale
-        return jnp.concatenate([x, obs[..., n:]], axis=-1) if time_aware else x
+        return xp.concatenate([x, obs[..., n:]], axis=-1) if time_aware else x
 
     return features
 
@@ -170,26 +177,22 @@ def _input_map(spec: dict) -> Callable:
     """envs.inputs' map of actions in [-1, 1]^m onto the input set described by `spec`."""
     if spec["kind"] == "box":
         lo, hi = np.asarray(spec["low"], np.float32), np.asarray(spec["high"], np.float32)
-        mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
-        return lambda a: mid + half * jnp.clip(a, -1.0, 1.0)
+        mid, half = np.float32(0.5) * (hi + lo), np.float32(0.5) * (hi - lo)
+        return lambda xp, a: mid + half * xp.clip(a, np.float32(-1.0), np.float32(1.0))
     if spec["kind"] == "ball":
-        radius = float(spec["radius"])
+        radius = np.float32(spec["radius"])
 
-        def ball(a):  # envs.inputs.BallInput.to_physical
-            a = jnp.clip(a, -1.0, 1.0)
-            n2sq = jnp.sum(a * a, axis=-1, keepdims=True)
-            ninf = jnp.max(jnp.abs(a), axis=-1, keepdims=True)
+        def ball(xp, a):  # envs.inputs.BallInput.to_physical
+            a = xp.clip(a, np.float32(-1.0), np.float32(1.0))
+            n2sq = xp.sum(a * a, axis=-1, keepdims=True)
+            ninf = xp.max(xp.abs(a), axis=-1, keepdims=True)
             nonzero = n2sq > 0
-            inv_n2 = jnp.where(nonzero, jnp.reciprocal(jnp.sqrt(jnp.where(nonzero, n2sq, 1.0))), 0.0)
+            inv_n2 = xp.where(nonzero, xp.reciprocal(xp.sqrt(xp.where(nonzero, n2sq, np.float32(1.0)))),
+                              np.float32(0.0))
             return (radius * ninf * inv_n2) * a
 
         return ball
     raise PolicyError(f"{POLICY_FILE}: input set of kind {spec['kind']!r} is not known to this stt-rl")
-
-
-def _step(dt: float, num_steps: int) -> Callable:
-    dt32 = np.float32(dt)
-    return lambda t: jnp.clip(jnp.round(t / dt32).astype(jnp.int32), 0, int(num_steps))
 
 
 # --------------------------------------------------------------------------- the policy
@@ -197,10 +200,14 @@ def _step(dt: float, num_steps: int) -> Callable:
 
 class Policy:
     """u = pi(x, t): a trained controller (module doc). Attributes: state_names, input_set (the
-    input set as policy.json describes it), dt, horizon, num_steps, action_repeat, meta (all of
-    policy.json), directory."""
+    input set as policy.json describes it), dt, horizon, num_steps, action_repeat, action_size,
+    meta (all of policy.json), directory.
 
-    def __init__(self, directory: str, meta: dict, batch_fn: Callable):
+    numpy in, numpy out: states and times given as numpy arrays, lists or floats are evaluated
+    with numpy (nothing to compile). jax in, jax out: a jax array (or a tracer, under jit or vmap)
+    goes through the jitted jax function."""
+
+    def __init__(self, directory: str, meta: dict, numpy_fn: Callable, jax_fn: Callable):
         self.directory = directory
         self.meta = meta
         self.state_names = tuple(meta["state_names"])
@@ -210,13 +217,14 @@ class Policy:
         self.num_steps = int(meta["num_steps"])
         self.action_repeat = int(meta.get("action_repeat", 1))
         self.action_size = int(meta["network"]["action_size"])
-        self._batch = batch_fn
+        self._numpy, self._jax = numpy_fn, jax_fn
 
     def __call__(self, x, t):
         """u [B, m] (or [m]) for states x [B, n] (or [n]) in the order of state_names at times
-        t [B] (or a scalar, shared by the batch) in seconds. Traceable: works under jax.jit."""
-        x = jnp.asarray(x, jnp.float32)
-        t = jnp.asarray(t, jnp.float32)
+        t [B] (or a scalar, shared by the batch) in seconds."""
+        use_jax = isinstance(x, jax.Array) or isinstance(t, jax.Array)
+        xp = jnp if use_jax else np
+        x, t = xp.asarray(x, np.float32), xp.asarray(t, np.float32)
         n = len(self.state_names)
         if x.ndim not in (1, 2) or x.shape[-1] != n:
             raise ValueError(f"x must be [n] or [B, n] with n = {n} (the state {', '.join(self.state_names)}), "
@@ -226,8 +234,7 @@ class Policy:
         if t.ndim > 1 or (t.ndim == 1 and t.shape[0] != xb.shape[0]):
             raise ValueError(f"t must be a scalar or [B] with B = {xb.shape[0]} (one time a state), "
                              f"got shape {tuple(t.shape)}")
-        tb = jnp.broadcast_to(t, (xb.shape[0],))
-        u = self._batch(xb, tb)
+        u = (self._jax if use_jax else self._numpy)(xb, xp.broadcast_to(t, (xb.shape[0],)))
         return u[0] if single else u
 
     def __repr__(self) -> str:
@@ -236,7 +243,7 @@ class Policy:
                 f"dt {self.dt:g} s, horizon {self.horizon:g} s, from {src.get('env_steps', '?')} env steps)")
 
 
-def _from_arrays(directory: str, meta: dict) -> Callable:
+def _from_arrays(directory: str, meta: dict) -> tuple[Callable, Callable]:
     path = os.path.join(directory, ARRAYS_FILE)
     try:
         with np.load(path) as z:
@@ -246,16 +253,15 @@ def _from_arrays(directory: str, meta: dict) -> Callable:
     obs = _observation(meta, arrays)
     features, act = _features(meta), _actor(meta, arrays)
     to_input = _input_map(meta["input"])
-    step = _step(meta["dt"], meta["num_steps"])
+    dt, K = float(meta["dt"]), int(meta["num_steps"])
 
-    @jax.jit
-    def batch(x, t):
-        return to_input(act(features(obs(x, step(t)))))
+    def pi(xp, x, t):
+        return to_input(xp, act(xp, features(xp, obs(xp, x, step_of(t, dt, K, xp)))))
 
-    return batch
+    return (lambda x, t: pi(np, x, t)), jax.jit(lambda x, t: pi(jnp, x, t))
 
 
-def _from_export(directory: str) -> Callable:
+def _from_export(directory: str) -> tuple[Callable, Callable]:
     path = os.path.join(directory, EXPORT_FILE)
     if not os.path.isfile(path):
         raise PolicyError(f"{directory}: no {EXPORT_FILE} (the jax.export artifact)")
@@ -268,7 +274,8 @@ def _from_export(directory: str) -> Callable:
     except Exception as e:  # a corrupt or incompatible artifact: jax raises assorted errors
         raise PolicyError(f"{path}: jax.export could not read it ({type(e).__name__}: {e}); "
                           f"load_policy(DIR) without exported=True uses {ARRAYS_FILE}") from None
-    return jax.jit(exported.call)
+    call = jax.jit(exported.call)
+    return (lambda x, t: np.asarray(call(x, t))), call
 
 
 def load_policy(directory: str | os.PathLike, *, exported: bool = False) -> Policy:
@@ -277,5 +284,5 @@ def load_policy(directory: str | os.PathLike, *, exported: bool = False) -> Poli
     that holds no exported policy is a PolicyError."""
     directory = os.fspath(directory)
     meta = _read(directory)
-    batch = _from_export(directory) if exported else _from_arrays(directory, meta)
-    return Policy(directory, meta, batch)
+    fns = _from_export(directory) if exported else _from_arrays(directory, meta)
+    return Policy(directory, meta, *fns)

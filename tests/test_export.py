@@ -70,25 +70,39 @@ def _train_and_export(root: pathlib.Path, name: str) -> pathlib.Path:
     return root
 
 
+_LOADED: dict = {}
+
+
+def _load(root: pathlib.Path, name: str):
+    """(run dir, export dir, cfg, task, trainer, actor params) of the tiny run `name`, trained
+    and exported into `root` by the first worker that asks."""
+    if name not in _LOADED:
+        with open(root / f"export_test_{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (root / f"export_{name}" / policy_mod.POLICY_FILE).is_file():
+                _train_and_export(root, name)
+        run_dir, out = root / f"run_{name}", root / f"export_{name}"
+        cfg = task_mod.load_config(str(run_dir / "config.toml"))
+        task = task_mod.build_task(cfg, run_dir=str(run_dir))
+        trainer = task_mod.build_trainer(cfg, task.train_env)
+        mgr = ckpt.Checkpointer(run_dir / "checkpoints")
+        try:
+            state, _ = mgr.restore(trainer, which="best")
+        finally:
+            mgr.close()
+        _LOADED[name] = (run_dir, out, cfg, task, trainer, jax.device_get(trainer.seed_params(state, 0)))
+    return _LOADED[name]
+
+
+@pytest.fixture(scope="session")
+def shared_dir(tmp_path_factory, worker_id):
+    return _shared_dir(tmp_path_factory, worker_id)
+
+
 @pytest.fixture(scope="session", params=sorted(RUNS))
-def run(request, tmp_path_factory, worker_id):
+def run(request, shared_dir):
     """(run dir, export dir, cfg, task, trainer, actor params) of a tiny trained run."""
-    name = request.param
-    root = _shared_dir(tmp_path_factory, worker_id)
-    with open(root / f"export_test_{name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (root / f"export_{name}" / policy_mod.POLICY_FILE).is_file():
-            _train_and_export(root, name)
-    run_dir, out = root / f"run_{name}", root / f"export_{name}"
-    cfg = task_mod.load_config(str(run_dir / "config.toml"))
-    task = task_mod.build_task(cfg, run_dir=str(run_dir))
-    trainer = task_mod.build_trainer(cfg, task.train_env)
-    mgr = ckpt.Checkpointer(run_dir / "checkpoints")
-    try:
-        state, _ = mgr.restore(trainer, which="best")
-    finally:
-        mgr.close()
-    return run_dir, out, cfg, task, trainer, jax.device_get(trainer.seed_params(state, 0))
+    return _load(shared_dir, request.param)
 
 
 def _half(input_set: dict):
@@ -161,15 +175,18 @@ def test_exported_policy_agrees_with_the_actor(run):
     x, t = export_mod.sample_points(task, jax.random.PRNGKey(7), 1000)
     k = np.clip(np.round(t / np.float32(env.dt)), 0, env.num_steps).astype(np.int32)
     want = np.asarray(to_input(observe(x, k)))
-    for p in (pi, pi_exported):
-        u = np.asarray(p(x, t))
-        assert u.shape == (1000, env.action_size) and _gap(u, want, input_set) <= TOL
+    # load_policy in numpy (numpy inputs) and in jax (jax arrays, jitted), and the jax.export artifact
+    variants = {"numpy": pi, "jax": lambda x, t: pi(jnp.asarray(x), jnp.asarray(t)), "jax.export": pi_exported}
+    for name, p in variants.items():
+        u = p(x, t)
+        assert isinstance(u, np.ndarray) == (name != "jax")  # numpy in, numpy out
+        assert u.shape == (1000, env.action_size) and _gap(u, want, input_set) <= TOL, name
     # 1000 (x, t) of env rollouts, the actor on the env's own observation
     xs, steps, obs = _random_rollouts(env, jax.random.PRNGKey(3), -(-1000 // (env.num_steps + 1)))
     xs, steps, obs = xs[:1000], steps[:1000], obs[:1000]
     want = np.asarray(to_input(obs))
-    for p in (pi, pi_exported):
-        assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOL
+    for name, p in variants.items():
+        assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOL, name
     # inside the input set, for any state
     limit = env.input_limit
     assert bool(np.all(limit.contains(np.asarray(pi(x * 10.0, t)))))
@@ -184,7 +201,8 @@ def test_a_single_state_and_shape_errors(run):
     assert _gap(pi(x[2], t[2]), u[2], pi.input_set) <= TOL  # another batch size: other roundings
     assert np.asarray(pi(x[2], float(t[2]))).shape == (m,)
     np.testing.assert_array_equal(np.asarray(pi(x, t[1])), np.asarray(pi(x, np.full(5, t[1]))))
-    assert np.asarray(jax.jit(pi)(x, t)).shape == (5, m)  # traceable
+    assert jax.jit(pi)(x, t).shape == (5, m) and jax.jit(pi)(x[0], t[0]).shape == (m,)  # traceable
+    assert _gap(jax.vmap(pi)(jnp.asarray(x), jnp.asarray(t)), u, pi.input_set) <= TOL
     with pytest.raises(ValueError, match=f"x must be \\[n\\] or \\[B, n\\] with n = {n}"):
         pi(np.zeros((5, n + 1)), t)
     with pytest.raises(ValueError, match="t must be a scalar or \\[B\\] with B = 5"):
@@ -357,43 +375,51 @@ def test_importing_the_policy_loads_no_training_stack():
 
 @pytest.mark.skipif(os.environ.get("STT_RL_TEST_FRESH_VENV") != "1",
                     reason="slow (a venv and a pip install): set STT_RL_TEST_FRESH_VENV=1")
-def test_load_policy_in_a_fresh_venv_with_only_jax_and_numpy(run, tmp_path):
-    _, out, _, task, _, _ = run
+def test_load_policy_in_a_fresh_venv_with_only_jax_and_numpy(shared_dir, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
     pins = [f"jax=={jax.__version__}", f"jaxlib=={jax.__version__}", f"numpy=={np.__version__}"]
     subprocess.run([str(py), "-m", "pip", "install", "-q", *pins], check=True, timeout=900)
-    x, t = export_mod.sample_points(task, jax.random.PRNGKey(11), 100)
-    np.savez(tmp_path / "xt.npz", x=x, t=t)
+    cases = {}
+    for name in sorted(RUNS):
+        _, out, _, task, _, _ = _load(shared_dir, name)
+        x, t = export_mod.sample_points(task, jax.random.PRNGKey(11), 100)
+        np.savez(tmp_path / f"{name}.npz", x=x, t=t)
+        cases[name] = str(out)
     script = textwrap.dedent(f"""
-        import sys, time
-        import numpy as np
+        import importlib.util, sys, time
         t0 = time.perf_counter()
-        import stt_rl
-        pi = stt_rl.load_policy({str(out)!r})
+        import jax, numpy as np
         t1 = time.perf_counter()
-        z = np.load({str(tmp_path / 'xt.npz')!r})
-        np.save({str(tmp_path / 'u.npy')!r}, np.asarray(pi(z["x"], z["t"])))
-        t2 = time.perf_counter()
-        try:
-            stt_rl.load_policy({str(out)!r}, exported=True)
-            exported = "loaded"
-        except stt_rl.policy.PolicyError as e:
-            exported = str(e)
-        import importlib.util
-        print({{"load_s": t1 - t0, "first_call_s": t2 - t1, "exported": exported,
-               "others": [m for m in ("brax", "flax", "optax", "orbax", "mujoco", "flatbuffers")
-                          if importlib.util.find_spec(m)]}})
+        import stt_rl
+        from stt_rl.policy import PolicyError, load_policy
+        out = {{"import_jax_s": t1 - t0, "import_stt_rl_policy_s": time.perf_counter() - t1}}
+        for name, d in {cases!r}.items():
+            t2 = time.perf_counter()
+            pi = stt_rl.load_policy(d)
+            t3 = time.perf_counter()
+            z = np.load({str(tmp_path)!r} + f"/{{name}}.npz")
+            np.save({str(tmp_path)!r} + f"/{{name}}_u.npy", np.asarray(pi(z["x"], z["t"])))
+            out[name] = {{"load_policy_s": t3 - t2, "first_call_s": time.perf_counter() - t3}}
+            try:
+                load_policy(d, exported=True)
+                out[name]["exported"] = "loaded"
+            except PolicyError as e:
+                out[name]["exported"] = str(e)
+        out["others"] = [m for m in ("brax", "flax", "optax", "orbax", "mujoco", "flatbuffers")
+                         if importlib.util.find_spec(m)]
+        print(out)
     """)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYTHONPATH"] = str(ROOT)
-    t0 = time.time()
     p = subprocess.run([str(py), "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert p.returncode == 0, p.stderr
     report = eval(p.stdout.strip().splitlines()[-1])
-    print(report, f"{time.time() - t0:.1f} s")
+    print(report)
     assert report["others"] == [], report  # only jax (with its own dependencies) and numpy
-    assert "needs the flatbuffers package" in report["exported"]
-    want = np.asarray(stt_rl.load_policy(out)(x, t))
-    assert _gap(np.load(tmp_path / "u.npy"), want, stt_rl.load_policy(out).input_set) <= TOL
+    for name, d in cases.items():
+        assert "needs the flatbuffers package" in report[name]["exported"]
+        z = np.load(tmp_path / f"{name}.npz")
+        pi = stt_rl.load_policy(d)
+        assert _gap(np.load(tmp_path / f"{name}_u.npy"), pi(z["x"], z["t"]), pi.input_set) <= TOL
