@@ -142,6 +142,7 @@ def run(config: str, *, overrides: Sequence[str], seed: int, budget_s: float, ev
     torch.manual_seed(seed)
     cfg = task_mod.load_config(config, list(overrides) + [f"run.seed={seed}"])
     task = task_mod.build_task(cfg)
+    cfg = task.config  # every default chosen (task.resolve)
     features = make_features(cfg.sac, len(task.env.state_names))
     Gym = make_gym_env(task.train_env, features, seed)  # the training starts ours gets (aids.tube_starts)
     venv = DummyVecEnv([(lambda i=i: _seeded(Gym, seed * 1000 + i)) for i in range(n_envs)])

@@ -25,6 +25,7 @@ from envs.base import state_indices
 from envs.wrappers import TimeAugmentation, Wrapper, raw_key, select
 
 __all__ = ["TubeStarts", "TubeFeatures", "TrainingEpisodeLimit", "ActionRepeat", "tube_table",
+           "reference_arrays",
            "FeatureTable", "feature_table", "tube_features", "feature_step", "OBSERVATION_PARTS",
            "observation_parts", "observation"]
 
@@ -61,15 +62,18 @@ class FeatureTable(NamedTuple):
     ahead: np.ndarray
     dt: float
     num_steps: int
+    feedforward: np.ndarray = np.zeros((1, 0), np.float32)
+    """[K + 1, m] the planned reference's input over its limit (or [.., 0]: none)."""
 
     @property
     def size(self) -> int:
-        """Features per state: 2 d + d L."""
-        return 2 * self.index.shape[0] + self.ahead.shape[-1]
+        """Features per state: 2 d + d L (+ m with the reference's input)."""
+        return 2 * self.index.shape[0] + self.ahead.shape[-1] + self.feedforward.shape[-1]
 
 
 def feature_table(tube: Any, dt: float, num_steps: int, state_names: Sequence[str],
-                  lookahead: Sequence[float] = (), rate_scale: Sequence[float] | None = None) -> FeatureTable:
+                  lookahead: Sequence[float] = (), rate_scale: Sequence[float] | None = None,
+                  feedforward=None) -> FeatureTable:
     """The table of `tube_features` for `tube` sampled every `dt` seconds for `num_steps` steps.
 
     state_names: the env's state, in order (the tube's variables are found in it by name).
@@ -92,7 +96,10 @@ def feature_table(tube: Any, dt: float, num_steps: int, state_names: Sequence[st
         j = np.minimum(np.arange(K + 1) + int(round(float(d) / float(dt))), K)
         ahead.append((c[j] - c) / h)
     ahead = np.concatenate(ahead, -1) if ahead else np.zeros((K + 1, 0), np.float32)
-    return FeatureTable(index, c, h, rate / scale, ahead.astype(np.float32), float(dt), K)
+    ff = np.zeros((K + 1, 0), np.float32) if feedforward is None else np.asarray(feedforward, np.float32)
+    if ff.shape[0] != K + 1:
+        raise ValueError(f"feedforward needs {K + 1} rows (one per step), got {ff.shape[0]}")
+    return FeatureTable(index, c, h, rate / scale, ahead.astype(np.float32), float(dt), K, ff)
 
 
 def feature_step(table: FeatureTable, t):
@@ -106,25 +113,30 @@ def tube_features(table: FeatureTable, x, step):
     (int; from a time t in seconds: `feature_step(table, t)`): per tube dimension i, the normalized
     tube error e_i = (x_i - c_i) / h_i (the analytic STT controller's e; |e_i| < 1 inside a rect
     tube), the centre's rate c_i' / rate_scale_i, then the centre's move ahead for each lookahead
-    time; e and the move ahead clipped to +-10. Returns [..., table.size]; jax and numpy only, so
+    time, then the reference's input over its limit if the table has it; e and the move ahead
+    clipped to +-10. Returns [..., table.size]; jax and numpy only, so
     an exported policy computes the same numbers from (x, t)."""
     k = jnp.clip(step, 0, table.num_steps)
     e = (x[..., table.index] - jnp.asarray(table.centre)[k]) / jnp.asarray(table.half)[k]
     parts = [jnp.clip(e, -FEATURE_CLIP, FEATURE_CLIP), jnp.asarray(table.rate)[k]]
     if table.ahead.shape[-1]:
         parts.append(jnp.clip(jnp.asarray(table.ahead)[k], -FEATURE_CLIP, FEATURE_CLIP))
+    if table.feedforward.shape[-1]:
+        parts.append(jnp.broadcast_to(jnp.asarray(table.feedforward)[k],
+                                      e.shape[:-1] + table.feedforward.shape[-1:]))
     return jnp.concatenate(parts, axis=-1)
 
 
 class TubeFeatures(Wrapper):
     """Appends `tube_features` of the state at the step's time to the observation:
-    obs = [x, t / t_f, e, c' / scale, ahead]. `tube`, `lookahead`, `rate_scale`: as in
-    `feature_table`. Sits above the NaN guard, so it reads the repaired (finite) state."""
+    obs = [x, t / t_f, e, c' / scale, ahead, u* / u_lim]. `tube`, `lookahead`, `rate_scale`,
+    `feedforward`: as in `feature_table`. Sits above the NaN guard, so it reads the repaired (finite) state."""
 
     def __init__(self, env: Env, tube: Any, lookahead: Sequence[float] = (),
-                 rate_scale: Sequence[float] | None = None):
+                 rate_scale: Sequence[float] | None = None, feedforward=None):
         super().__init__(env)
-        self.table = feature_table(tube, env.dt, env.num_steps, env.state_names, lookahead, rate_scale)
+        self.table = feature_table(tube, env.dt, env.num_steps, env.state_names, lookahead, rate_scale,
+                                   feedforward)
         self._n = len(env.state_names)
 
     def _augment(self, state: State) -> State:
@@ -203,6 +215,34 @@ def observation(env: Env):
     return obs
 
 
+def reference_arrays(tube: Any, state_names: Sequence[str], dt: float, num_steps: int, input_set=None):
+    """The planned reference a tube carries (``tube.meta["reference"]``, ``stt_rl.plan``) at the
+    steps k = 0..num_steps of period dt: (states [K + 1, n] in `state_names` order, inputs over
+    their limit [K + 1, m], the last step's repeated; None without `input_set`), linearly
+    interpolated in time; or None when the tube has no reference or its states are not these."""
+    ref = (getattr(tube, "meta", None) or {}).get("reference")
+    if not isinstance(ref, dict) or "states" not in ref or "state_names" not in ref:
+        return None
+    names = list(ref["state_names"])
+    if sorted(names) != sorted(state_names):
+        return None
+    t_ref = np.asarray(ref["t"], np.float64)
+    X = np.asarray(ref["states"], np.float64)[:, [names.index(v) for v in state_names]]
+    t = np.minimum(np.arange(int(num_steps) + 1) * float(dt), t_ref[-1])
+    states = np.stack([np.interp(t, t_ref, X[:, i]) for i in range(X.shape[1])], -1).astype(np.float32)
+    inputs = None
+    if input_set is not None and ref.get("inputs"):
+        U = np.asarray(ref["inputs"], np.float64)
+        U = np.concatenate([U, U[-1:]], 0)
+        if input_set.kind == "ball":
+            U = U / float(input_set.radius)
+        else:
+            lo, hi = np.asarray(input_set.low), np.asarray(input_set.high)
+            U = (U - 0.5 * (hi + lo)) / (0.5 * (hi - lo))
+        inputs = np.stack([np.interp(t, t_ref, U[:, j]) for j in range(U.shape[1])], -1).astype(np.float32)
+    return states, inputs
+
+
 class TubeStarts(Wrapper):
     """Training starts along the tube: reference state initialization (Peng et al., DeepMimic 2018).
 
@@ -217,12 +257,16 @@ class TubeStarts(Wrapper):
     cart-pole's x_dot and theta_dot) starts at the tube centre's rate c_v'(t0) instead, as reference
     state initialization sets the whole state: a pendulum started half-way up its swing then has
     the swing's speed. `window` = (a, b) seconds draws t0 in [a, b] instead of over the whole
-    horizon, to practise one phase (a swing-up) more. Training only: evaluation starts from the
-    initial set. Wraps the physical env (below the reward); the state pytree is unchanged.
+    horizon, to practise one phase (a swing-up) more. With `reference` [num_steps + 1, n] (the
+    tube's planned reference at the steps, ``reference_arrays``) the other state variables start at
+    the reference's values at t0, jittered uniformly within `shrink` x the initial set's
+    half-width: a start mid-manoeuvre has the manoeuvre's velocities and heading. Training only:
+    evaluation starts from the initial set. Wraps the physical env (below the reward); the state
+    pytree is unchanged.
     """
 
     def __init__(self, env: Env, tube: Any, prob: float, shrink: float = 0.5, rates: bool = False,
-                 window: Sequence[float] = ()):
+                 window: Sequence[float] = (), reference=None):
         super().__init__(env)
         if not 0.0 <= float(prob) <= 1.0:
             raise ValueError(f"tube_starts (a probability) must be in [0, 1], got {prob}")
@@ -250,6 +294,17 @@ class TubeStarts(Wrapper):
         rate_names = [f"{tube.variables[i]}_dot" for i in dims] if rates else []
         self._rate_idx = state_indices(rate_names, names)
         self._rate = rate[:K][:, dims] if rates else np.zeros((K, 0), np.float32)
+        self._other = np.asarray([i for i in range(len(names)) if i not in set(self._idx.tolist())
+                                  and i not in set(self._rate_idx.tolist())], np.int32)
+        self._ref = None
+        if reference is not None:
+            ref = np.asarray(reference, np.float32)
+            if ref.shape != (K + 1, len(names)):
+                raise ValueError(f"tube_starts reference must be [{K + 1}, {len(names)}], got {list(ref.shape)}")
+            lo = np.asarray([min(env.initial[v]) for v in names], np.float32)
+            hi = np.asarray([max(env.initial[v]) for v in names], np.float32)
+            self._ref = ref[:K][:, self._other]
+            self._jitter = (0.5 * self.shrink * (hi - lo))[self._other]
 
     def reset(self, rng):
         """A reset from rng: with probability prob at a random step inside the tube, else the wrapped one."""
@@ -271,6 +326,10 @@ class TubeStarts(Wrapper):
         x = state.obs.at[self._idx].set(z)
         if self._rate_idx.size:
             x = x.at[self._rate_idx].set(jnp.asarray(self._rate)[k0])
+        if self._ref is not None and self._other.size:
+            k_j = jax.random.fold_in(k_x, 1)
+            jit = self._jitter * jax.random.uniform(k_j, self._other.shape, jnp.float32, -1.0, 1.0)
+            x = x.at[self._other].set(jnp.asarray(self._ref)[k0] + jit)
         started = self.env.replace_physical_state(state, x)
         info = dict(started.info)
         info["step"] = k0.astype(state.info["step"].dtype)

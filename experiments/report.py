@@ -250,7 +250,8 @@ def _task(run_dir, overrides=()):
     from stt_rl import task as task_mod
 
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"), list(overrides))
-    return cfg, task_mod.build_task(cfg, run_dir=run_dir)
+    task = task_mod.build_task(cfg, run_dir=run_dir)
+    return task.config, task
 
 
 def turtlebot_figure(run_dir, out_dir=FIG_DIR, max_rollouts=40):
@@ -367,6 +368,7 @@ def disturbance_curve(run_dir, bounds=None, episodes=1000, seed=0, checkpoint="b
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     bounds = list(bounds if bounds is not None else DEFAULT_BOUNDS.get(cfg.env.name, [0.0, 0.01, 0.1]))
     task = task_mod.build_task(cfg, run_dir=run_dir)
+    cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     state, step = mgr.restore(trainer, which=checkpoint)

@@ -34,7 +34,12 @@ class EnvConfig:
     """[env]: which environment, and constructor overrides for ``envs.make``."""
 
     name: str = "turtlebot"
-    """Environment name for ``envs.make`` (turtlebot, cartpole, spacecraft)."""
+    """Environment name for ``envs.make``: turtlebot, cartpole, spacecraft, or a registered name
+    (``envs.register``, or ``factory`` below)."""
+    factory: str = ""
+    """Bring your own system: ``"pkg.module:attr"`` or ``"path/to/file.py:attr"`` (relative to the
+    config file), loaded with ``envs.load_factory`` before the env is built; ``attr`` is a
+    registration or an ``analytic(cfg)`` callable. ``name`` must then be its name (or left out)."""
     backend: str = "analytic"
     """"analytic" (closed-form JAX) or "mjx"."""
     dt: Optional[float] = None
@@ -116,6 +121,16 @@ class TubeConfig:
     """Until semantics the tube is certified for (default: ``spec.until``)."""
     bounds: Optional[dict] = None
     """{variable: [lo, hi]} ranges of the tube functions (default: from the spec)."""
+    plan: bool = True
+    """Dynamics-aware tube (``stt_rl.plan``): plan a reference the system can fly within
+    ``input_fraction`` of its input set, warm started from the MILP tube's centre, and certify
+    the widest tube around it. false: the MILP tube alone (the dynamics ignored)."""
+    input_fraction: float = 0.85
+    """With ``plan``: the share of the input set the reference may use (the rest is headroom for
+    feedback)."""
+    margin_share: float = 0.3
+    """With ``plan``: the planned tube keeps at least this share of the reference's robustness as
+    its certified margin (the rest is width)."""
 
 
 @dataclass(frozen=True)
@@ -125,8 +140,10 @@ class RewardConfig:
     kind: str = "tube"
     """"tube" (the paper's STT reward), "funnel" (r = rho(x) - gamma_L(t)) or "sparse"
     (the spec's robustness at the end of the episode, 0 before)."""
-    gains: tuple[float, ...] = ()
-    """Per-dimension tube gains k_i (empty: the environment's default)."""
+    gains: Optional[tuple[float, ...]] = None
+    """Per-dimension tube gains k_i (rect) or the one gain k (ball). Default: from the tube's
+    widths, k_i = 1 / (d median_t h_i(t)) (rect, d dimensions) or 1 / median_t r(t) (ball), so
+    the reward at the tube's centre is 1 whatever the units. [] keeps the environment's (1)."""
     funnel_gamma0: float = 1.0
     """Funnel: gamma_L(0) = -funnel_gamma0 (how negative robustness may be at t = 0)."""
     funnel_gamma_inf: float = 0.05
@@ -143,25 +160,26 @@ class RewardConfig:
 class SACConfig:
     """[sac]: the time-aware Soft Actor-Critic's own hyper-parameters (``stt_rl.sac.make_train``)."""
 
-    num_envs: int = 128
+    num_envs: int = 64
     """Parallel environments, stepped together (sharded over devices)."""
     batch_size: int = 256
     """Transitions per gradient update (global, over all devices)."""
-    updates_per_step: int = 16
+    updates_per_step: int = 8
     """Gradient updates per vectorised env step, i.e. per num_envs transitions (as in brax)."""
-    hidden_sizes: tuple[int, ...] = (256, 256)
+    hidden_sizes: tuple[int, ...] = (128, 128)
     """Widths of the actor's and critics' hidden layers."""
     layer_norm: bool = False
     """Layer norm after each hidden Dense layer."""
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     """Adam step size for actor, critics and temperature."""
-    gamma: float = 0.99
-    """Discount factor."""
+    gamma: Optional[float] = None
+    """Discount factor per transition. Default: from the time step, 1 - dt' / 3 s (dt' = dt x
+    aids.action_repeat) clipped to [0.9, 0.999]: the agent looks about 3 s ahead whatever dt is."""
     tau: float = 0.005
     """Polyak rate of the target critics."""
-    buffer_size: int = 1_000_000
+    buffer_size: int = 500_000
     """Replay capacity in transitions (rounded down to a multiple of num_envs)."""
-    learning_starts: int = 10_000
+    learning_starts: int = 3200
     """Transitions collected with uniform random actions before the policy acts and learns."""
     target_entropy: Optional[float] = None
     """Target entropy of the temperature loss; None: -action_size."""
@@ -172,10 +190,12 @@ class SACConfig:
     time_aware: bool = True
     """Feed t / t_f (the observation entry after the state) to actor and critics; false drops it
     (the ablation; the tube features go with it)."""
-    obs_offset: tuple[float, ...] = ()
-    """Subtracted from the physical state before the networks (empty: 0)."""
-    obs_scale: tuple[float, ...] = ()
-    """The physical state is divided by this after the offset (empty: 1)."""
+    obs_offset: Optional[tuple[float, ...]] = None
+    """Subtracted from the physical state before the networks. Default: the middle of each state
+    variable's range over the tube, the planned reference and the initial set; [] for 0."""
+    obs_scale: Optional[tuple[float, ...]] = None
+    """The physical state is divided by this after the offset. Default: half of that range (at
+    least 1 where only the initial set bounds a variable); [] for 1."""
     num_seeds: int = 1
     """Independent seeds trained at once with vmap (seed i uses run.seed + i)."""
     num_devices: int = 0
@@ -185,32 +205,44 @@ class SACConfig:
 
 @dataclass(frozen=True)
 class AidsConfig:
-    """[aids]: training aids, all off by default (``envs.aids``, composed by ``stt_rl.task``).
+    """[aids]: training aids (``envs.aids``, composed by ``stt_rl.task``). A key left out is
+    chosen by ``stt_rl.task.resolve`` from the spec, the tube and the env (README, "Defaults").
     None changes what the policy is judged on: the evaluation env starts at t = 0 in the spec's
     initial set, runs the full horizon at dt, and the STL monitor decides."""
 
-    tube_starts: float = 0.0
+    tube_starts: Optional[float] = None
     """Probability that a training episode starts at a random time t0, inside the tube at t0
     (reference state initialization; ``envs.aids.TubeStarts``), instead of at t = 0 in the initial
-    set. 0 turns it off."""
+    set. 0 turns it off. Default: 0.9 with a history-free reward (tube, funnel), else 0."""
     tube_starts_shrink: float = 0.5
     """Tube starts are drawn inside the tube shrunk about its centre by this factor, in [0, 1]."""
     tube_starts_rates: bool = False
     """Tube starts also set the rate of each tube variable v (the state variable v_dot) to the tube
     centre's rate at t0, so that the whole start state follows the tube (needs such variables)."""
+    tube_starts_reference: Optional[bool] = None
+    """Tube starts take the state variables the tube does not constrain (velocities, a heading)
+    from the tube's planned reference at t0 (each jittered within the initial set's half-width x
+    tube_starts_shrink), so that a start mid-manoeuvre has the manoeuvre's speed. Default: on
+    when the tube carries a reference (``tube.plan``)."""
     tube_starts_window: tuple[float, ...] = ()
     """[a, b] seconds: tube starts draw their time t0 in [a, b] (empty: anywhere in the horizon)."""
-    tube_features: bool = False
+    tube_features: Optional[bool] = None
     """The observation also carries the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube
     centre's rate c_i'(t) (over sac.obs_scale_i), per tube dimension: functions of [x, t], in the
-    tube's coordinates (``envs.aids.TubeFeatures``). Needs sac.time_aware."""
-    tube_lookahead: tuple[float, ...] = ()
+    tube's coordinates (``envs.aids.TubeFeatures``). Needs sac.time_aware. Default: on when
+    sac.time_aware."""
+    tube_lookahead: Optional[tuple[float, ...]] = None
     """With tube_features: also the centre's move ahead, (c_i(t + d) - c_i(t)) / h_i(t) for each
     d (seconds) here, clipped at the horizon: where the tube goes next, as a tracking controller's
-    preview of its reference (still a function of t alone)."""
-    episode_length: float = 0.0
+    preview of its reference (still a function of t alone). Default: [3 dt, 10 dt]."""
+    reference_input: Optional[bool] = None
+    """With tube_features: also the planned reference's input u*(t) over its limit, a function of
+    t alone (the feed-forward a tracking controller adds its feedback to). Default: on when the
+    tube carries a reference."""
+    episode_length: Optional[float] = None
     """Seconds: training episodes end after this long, wherever they started, as a truncation (the
-    critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes."""
+    critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes.
+    Default: max(1 s, 30 dt), at most the horizon, with a history-free reward; else 0."""
     action_repeat: int = 1
     """Hold each action for this many env steps (the controller's sampling period is
     action_repeat * dt): one transition spans them, its reward is their sum, and gamma discounts
@@ -222,12 +254,15 @@ class AidsConfig:
 class RunConfig:
     """[run]: length, evaluation, output."""
 
-    total_steps: int = 1_000_000
-    """Training length in env steps summed over environments (transitions x aids.action_repeat)."""
+    total_steps: Optional[int] = None
+    """Training length in env steps summed over environments (transitions x aids.action_repeat).
+    Default: 2000 x the horizon's steps, clipped to [400k, 4M] (a cap: see stop_at_satisfaction)."""
     seed: int = 0
     """Seed of everything: networks, exploration, env resets, evaluation."""
-    eval_every: int = 100_000
-    """Evaluate (and checkpoint) every this many env steps."""
+    eval_every: Optional[int] = None
+    """Evaluate (and checkpoint) every this many env steps. Default: max(6400, 16 x the horizon's
+    steps): an evaluation (eval_episodes rollouts of the whole horizon) then costs about a tenth
+    of the training between two of them on a CPU."""
     eval_episodes: int = 1000
     """Deterministic rollouts per evaluation."""
     final_eval_episodes: int = 1000
@@ -236,7 +271,7 @@ class RunConfig:
     """Run directory (relative to the current directory)."""
     keep_checkpoints: int = 3
     """Keep the last k checkpoints (plus the best, by satisfaction then robustness)."""
-    stop_at_satisfaction: bool = False
+    stop_at_satisfaction: bool = True
     """Stop at the first evaluation that satisfies the spec on every rollout."""
     log_every: int = 0
     """Progress/metrics granularity in env steps (0: eval_every). Divides eval_every."""

@@ -60,6 +60,7 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
     default RUN_DIR/eval.npz); returns the summary."""
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     task = task_mod.build_task(cfg, run_dir=run_dir)
+    cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)  # the trained state's env pytree
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     try:

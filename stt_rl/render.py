@@ -209,6 +209,7 @@ def run_rollouts(run_dir: str, *, episodes: int = 4, checkpoint: str = "best", s
 
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     task = task_mod.build_task(cfg, run_dir=run_dir)
+    cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
     try:

@@ -37,24 +37,27 @@ import numpy as np
 from jax.experimental.compilation_cache import compilation_cache
 
 import envs
-from envs.aids import ActionRepeat, TrainingEpisodeLimit, TubeFeatures, TubeStarts
+from envs.aids import (ActionRepeat, TrainingEpisodeLimit, TubeFeatures, TubeStarts, reference_arrays,
+                       tube_table)
 from envs.base import state_indices
 from envs.wrappers import Disturbance, EpisodeLength, NonFiniteGuard, TimeAugmentation
 from stt_rl import config as config_mod
-from stt_rl import reward, sac, stl, tubes
+from stt_rl import plan, reward, sac, stl, tubes
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
 from stt_rl.stl import SpecError
 from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
-__all__ = ["Task", "load_config", "validate", "spec_of", "env_config", "tube_settings", "tube_of",
+__all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config", "tube_settings",
+           "tube_of", "plan_settings",
            "make_env", "build_task", "chunk_iterations", "build_trainer", "build_evaluator",
            "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE",
            "USER_ERRORS", "error_line"]
 
 TUBE_FILE = "tube.json"
 RUN_FILE = "run.json"
-SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k != "path")
+PLAN_KEYS = ("plan", "input_fraction", "margin_share")
+SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k not in ("path",) + PLAN_KEYS)
 # env.overrides that the run itself sets: a second place to give them would be ambiguous.
 _RUN_OWNED = {"tube": "the tube is [tube]", "reward_gains": "set reward.gains",
               "auto_reset": "the trainer resets finished episodes itself",
@@ -62,7 +65,7 @@ _RUN_OWNED = {"tube": "the tube is [tube]", "reward_gains": "set reward.gains",
 
 
 # What a user's input can cause while a run is built: the CLIs print error_line(e) and exit 2.
-USER_ERRORS = (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError)
+USER_ERRORS = (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError, plan.PlanInfeasibleError)
 
 
 def error_line(e: BaseException) -> str:
@@ -73,12 +76,16 @@ def error_line(e: BaseException) -> str:
 
 class Task(NamedTuple):
     """What a run trains and is judged on: the spec, its tube, the evaluation env (starts in the
-    initial set, full horizon) and the training env (with the training aids of [aids])."""
+    initial set, full horizon), the training env (with the training aids of [aids]) and the
+    resolved config."""
 
     spec: Any
     tube: Any
     env: Any
     train_env: Any
+    config: Any = None
+    """The run's config with every default chosen (``resolve``): what the trainer and the
+    evaluator are built from."""
 
 
 # --------------------------------------------------------------------------- the config's rules
@@ -113,29 +120,37 @@ def validate(cfg: Config) -> None:
     for k, why in _RUN_OWNED.items():
         if k in cfg.env.overrides:
             raise ConfigError(f"env.overrides.{k}: not an override of a training run ({why})")
-    if not 0.0 <= a.tube_starts <= 1.0:
+    # Aids left out (None) are chosen by `resolve`, which validates its result again.
+    if a.tube_starts is not None and not 0.0 <= a.tube_starts <= 1.0:
         raise ConfigError(f"aids.tube_starts is a probability in [0, 1], got {a.tube_starts}")
     if not 0.0 <= a.tube_starts_shrink <= 1.0:
         raise ConfigError(f"aids.tube_starts_shrink must be in [0, 1], got {a.tube_starts_shrink}")
-    for key in ("tube_starts_rates", "tube_starts_window"):
-        if getattr(a, key) and not a.tube_starts > 0:
+    for key in ("tube_starts_rates", "tube_starts_window", "tube_starts_reference"):
+        if getattr(a, key) and a.tube_starts is not None and not a.tube_starts > 0:
             raise ConfigError(f"aids.{key} needs aids.tube_starts > 0 (it shapes the tube starts)")
     w = a.tube_starts_window
     if w and (len(w) != 2 or not 0.0 <= w[0] < w[1]):
         raise ConfigError(f"aids.tube_starts_window must be [a, b] seconds with 0 <= a < b, got {list(w)}")
-    if not (a.episode_length >= 0 and math.isfinite(a.episode_length)):
+    if a.episode_length is not None and not (a.episode_length >= 0 and math.isfinite(a.episode_length)):
         raise ConfigError(f"aids.episode_length must be >= 0 seconds (0: off), got {a.episode_length}")
     if r.kind == "sparse":
-        for key, on in (("tube_starts", a.tube_starts > 0), ("episode_length", a.episode_length > 0)):
-            if on:
+        for key in ("tube_starts", "episode_length"):
+            if (getattr(a, key) or 0) > 0:
                 raise ConfigError(f"aids.{key} needs a history-free reward: reward.kind = 'sparse' scores "
                                   "the whole episode from t = 0, at the horizon")
     if a.tube_features and not cfg.sac.time_aware:
         raise ConfigError("aids.tube_features needs sac.time_aware = true (the tube features carry t)")
-    if a.tube_lookahead and not a.tube_features:
-        raise ConfigError("aids.tube_lookahead needs aids.tube_features = true")
-    if any(not d > 0 for d in a.tube_lookahead):
+    for key in ("tube_lookahead", "reference_input"):
+        if getattr(a, key) and a.tube_features is False:
+            raise ConfigError(f"aids.{key} needs aids.tube_features = true")
+    if any(not d > 0 for d in a.tube_lookahead or ()):
         raise ConfigError(f"aids.tube_lookahead: each entry is a time ahead in seconds > 0, got {list(a.tube_lookahead)}")
+    if not 0.0 < t.input_fraction <= 1.0:
+        raise ConfigError(f"tube.input_fraction is a share of the input set in (0, 1], got {t.input_fraction}")
+    if not 0.0 < t.margin_share < 1.0:
+        raise ConfigError(f"tube.margin_share must be in (0, 1), got {t.margin_share}")
+    if cfg.sac.gamma is not None and not 0.0 < cfg.sac.gamma <= 1.0:
+        raise ConfigError(f"sac.gamma must be in (0, 1], got {cfg.sac.gamma}")
     if a.action_repeat < 1:
         raise ConfigError(f"aids.action_repeat must be an integer >= 1, got {a.action_repeat}")
     n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices
@@ -205,9 +220,17 @@ def tube_settings(cfg: Config, env_dt: float) -> dict:
     return kw
 
 
-def tube_of(cfg: Config, spec, env_dt: float):
-    """The run's Tube: tube.path loaded (its shape checked against tube.shape), or synthesized
-    from `spec` with ``tube_settings(cfg, env_dt)``."""
+def plan_settings(cfg: Config) -> dict:
+    """What the planned tube depends on besides the synthesis settings: tube.plan and its keys."""
+    return {k: getattr(cfg.tube, k) for k in PLAN_KEYS}
+
+
+def tube_of(cfg: Config, spec, env_dt: float, env_cfg=None):
+    """The run's Tube: tube.path loaded (its shape checked against tube.shape); else, with
+    tube.plan, planned for the run's system (``stt_rl.plan.plan_tube``: a reference within
+    tube.input_fraction of the input set, the MILP with ``tube_settings(cfg, env_dt)`` as its
+    warm start, a certified tube around it); else the MILP tube alone. `env_cfg`: the env's
+    config (``env_config``), needed to plan."""
     if cfg.tube.path:
         if not os.path.isfile(cfg.tube.path):
             raise ConfigError(f"tube.path: no such file: {cfg.tube.path}")
@@ -221,11 +244,30 @@ def tube_of(cfg: Config, spec, env_dt: float):
     kw = tube_settings(cfg, env_dt)
     t0 = time.time()
     try:
-        tube = tubes.synthesize(spec, **kw)
+        if cfg.tube.plan and env_cfg is not None:
+            tube = _planned_tube(cfg, spec, kw, env_cfg)
+        else:
+            tube = tubes.synthesize(spec, **kw)
+    except (plan.PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError):
+        raise
     except (ValueError, TypeError) as e:
         raise ConfigError(f"[tube]: {e}") from None
-    print(f"tube: synthesized {tube!r} in {time.time() - t0:.1f} s", file=sys.stderr)
+    how = "planned" if cfg.tube.plan and env_cfg is not None else "synthesized"
+    print(f"tube: {how} {tube!r} in {time.time() - t0:.1f} s", file=sys.stderr)
     return tube
+
+
+def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
+    """``plan.plan_tube`` for the run's system: its analytic model where it has one (a plan
+    through contact dynamics on a CPU is slow), else its backend's."""
+    reg = envs.registration(cfg.env.name)
+    backend = "analytic" if reg.analytic is not None else cfg.env.backend
+    bare = envs.dynamics(cfg.env.name, backend, _config=env_cfg)
+    milp = {k: v for k, v in kw.items() if k not in ("shape", "variables", "until")}
+    settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
+    return plan.plan_tube(spec, bare, shape=kw.get("shape", "rect"), variables=kw.get("variables"),
+                          settings=settings, until=kw.get("until", "paper"),
+                          margin_share=float(cfg.tube.margin_share), milp=milp)
 
 
 def _spec_digest(spec) -> str:
@@ -240,20 +282,22 @@ def run_record(cfg: Config, spec, env_dt: float) -> dict:
     """What a run directory's tube was made for (``run.json``): the sha256 of the spec (formula,
     variables, horizon, regions, initial set) and the tube's source (tube.path or the resolved
     synthesis settings), as JSON values."""
-    tube = {"path": cfg.tube.path} if cfg.tube.path else {"settings": tube_settings(cfg, env_dt)}
+    tube = {"path": cfg.tube.path} if cfg.tube.path else {"settings": tube_settings(cfg, env_dt),
+                                                          "plan": plan_settings(cfg)}
     return json.loads(json.dumps({"schema": "stt-rl/run", "schema_version": 1,
                                   "spec_sha256": _spec_digest(spec), "tube": tube}))
 
 
-def _run_tube(cfg: Config, spec, env_dt: float, run_dir: str | None):
+def _run_tube(cfg: Config, spec, env_cfg, run_dir: str | None):
     """The tube of a run directory if it holds one made for this spec and these settings (an
     error if it was made for others), else a new one, saved there with its record."""
+    env_dt = env_cfg.dt
     if run_dir is None:
-        return tube_of(cfg, spec, env_dt)
+        return tube_of(cfg, spec, env_dt, env_cfg)
     saved, rec_path = os.path.join(run_dir, TUBE_FILE), os.path.join(run_dir, RUN_FILE)
     want = run_record(cfg, spec, env_dt)
     if not os.path.exists(saved):
-        tube = tube_of(cfg, spec, env_dt)
+        tube = tube_of(cfg, spec, env_dt, env_cfg)
         save_run_tube(run_dir, tube, want)
         return tube
     try:
@@ -317,6 +361,69 @@ def _state_scale(cfg: Config, state_names) -> np.ndarray:
     return np.asarray(cfg.sac.obs_scale, np.float32) if cfg.sac.obs_scale else np.ones(n, np.float32)
 
 
+# --------------------------------------------------------------------------- defaults
+
+
+GAMMA_HORIZON_S = 3.0  # the default discount looks about this far ahead
+
+
+def _ranges(spec, tube, names, dt: float, K: int):
+    """(lo, hi, informed) per state variable: over the initial set, the tube's bounds and the
+    planned reference at the steps; `informed` where more than the initial set bounds it."""
+    lo = np.asarray([min(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
+    hi = np.asarray([max(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
+    informed = np.zeros(len(names), bool)
+    c, h, _ = tube_table(tube, dt, K)
+    for j, v in enumerate(tube.variables):
+        i = names.index(v)
+        lo[i], hi[i] = min(lo[i], float(np.min(c[:, j] - h[:, j]))), max(hi[i], float(np.max(c[:, j] + h[:, j])))
+        informed[i] = True
+    ref = reference_arrays(tube, names, dt, K)
+    if ref is not None:
+        lo, hi = np.minimum(lo, ref[0].min(0)), np.maximum(hi, ref[0].max(0))
+        informed[:] = True
+    return lo, hi, informed
+
+
+def resolve(cfg: Config, spec, tube, env_cfg) -> Config:
+    """`cfg` with every key it left to the run (None) chosen from the spec, the tube and the
+    env (README, "Defaults"): the training aids, the discount, the observation's normalization,
+    the reward's gains, the evaluation cadence and the budget. Explicit values stay."""
+    import dataclasses as dc
+
+    dt, horizon = float(env_cfg.dt), float(spec.horizon)
+    K = int(round(horizon / dt))
+    names = tuple(envs.dynamics(cfg.env.name, cfg.env.backend, _config=env_cfg).state_names)
+    history_free = cfg.reward.kind != "sparse"
+    has_ref = reference_arrays(tube, names, dt, K) is not None
+    a, sc, r, run = cfg.aids, cfg.sac, cfg.reward, cfg.run
+    pick = lambda v, d: d if v is None else v  # noqa: E731
+    starts = pick(a.tube_starts, 0.9 if history_free else 0.0)
+    features = pick(a.tube_features, bool(sc.time_aware))
+    a = dc.replace(a, tube_starts=starts, tube_features=features,
+                   tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
+                   tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
+                   reference_input=pick(a.reference_input, has_ref and features),
+                   episode_length=pick(a.episode_length,
+                                       min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
+    gamma = pick(sc.gamma, float(np.clip(1.0 - dt * a.action_repeat / GAMMA_HORIZON_S, 0.9, 0.999)))
+    lo, hi, informed = _ranges(spec, tube, names, dt, K)
+    half = np.maximum(0.5 * (hi - lo), np.where(informed, 1e-3, 1.0))
+    sc = dc.replace(sc, gamma=gamma,
+                    obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
+                    obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))
+    if r.gains is None and r.kind == "tube":
+        _, h, _ = tube_table(tube, dt, K)
+        med = np.maximum(np.median(h, axis=0), 1e-6)
+        gains = (1.0 / float(med[0]),) if tube.shape == "ball" else tuple(float(v) for v in 1.0 / (len(med) * med))
+        r = dc.replace(r, gains=gains)
+    run = dc.replace(run, total_steps=pick(run.total_steps, int(np.clip(2000 * K, 400_000, 4_000_000))),
+                     eval_every=pick(run.eval_every, max(6400, 16 * K)))
+    out = cfg.replace(aids=a, sac=sc, reward=r, run=run)
+    validate(out)
+    return out
+
+
 def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
     """The run's env stack (module doc) for `spec` and `tube`: the training env (`training`: with
     tube starts, the episode limit and action repeat) or the evaluation env. `env_cfg`: the env's
@@ -326,10 +433,14 @@ def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
     env = envs.dynamics(cfg.env.name, cfg.env.backend, _config=env_cfg)
     if env_cfg.disturbance is not None:
         env = Disturbance(env, env_cfg.disturbance)
+    ref = reference_arrays(tube, env.state_names, env.dt, env.num_steps, env.input_set)
     if training and a.tube_starts > 0:
+        if a.tube_starts_reference and ref is None:
+            raise ConfigError("aids.tube_starts_reference: the tube carries no planned reference "
+                              "(plan it with tube.plan = true)")
         try:
             env = TubeStarts(env, tube, a.tube_starts, a.tube_starts_shrink, a.tube_starts_rates,
-                             a.tube_starts_window)
+                             a.tube_starts_window, ref[0] if a.tube_starts_reference else None)
         except ValueError as e:
             raise ConfigError(f"aids.tube_starts: {e}") from None
     try:
@@ -339,8 +450,11 @@ def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
         raise ConfigError(f"reward.kind = {cfg.reward.kind!r}: {e}") from None
     env = NonFiniteGuard(EpisodeLength(TimeAugmentation(env)))
     if a.tube_features:
+        if a.reference_input and ref is None:
+            raise ConfigError("aids.reference_input: the tube carries no planned reference "
+                              "(plan it with tube.plan = true)")
         scale = _state_scale(cfg, env.state_names)[state_indices(tube.variables, env.state_names)]
-        env = TubeFeatures(env, tube, a.tube_lookahead, scale)
+        env = TubeFeatures(env, tube, a.tube_lookahead, scale, ref[1] if a.reference_input else None)
     if training and a.episode_length > 0:
         env = TrainingEpisodeLimit(env, max(1, int(round(a.episode_length / float(env.dt)))))
     if training and a.action_repeat > 1:
@@ -355,10 +469,11 @@ def build_task(cfg: Config, run_dir: str | None = None) -> Task:
     validate(cfg)
     spec = spec_of(cfg)
     env_cfg = env_config(cfg, spec)
-    tube = _run_tube(cfg, spec, env_cfg.dt, run_dir)
+    tube = _run_tube(cfg, spec, env_cfg, run_dir)
+    cfg = resolve(cfg, spec, tube, env_cfg)
     env = make_env(cfg, spec, tube, training=False, env_cfg=env_cfg)
     train_env = make_env(cfg, spec, tube, training=True, env_cfg=env_cfg)
-    return Task(spec, tube, env, train_env)
+    return Task(spec, tube, env, train_env, cfg)
 
 
 # --------------------------------------------------------------------------- trainer, evaluator

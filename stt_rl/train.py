@@ -123,6 +123,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     # A fresh run writes its files once the run is built: a start that fails leaves the
     # directory as it was, free for the corrected config.
     task = task_mod.build_task(cfg, run_dir if resume else None)
+    cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     evaluate, _ = task_mod.build_evaluator(cfg, task, trainer)
     if not resume and lead:
