@@ -360,6 +360,10 @@ def from_dict(d: dict, *, base_dir: str | os.PathLike | None = None, base: Confi
             for s, k in _PATH_KEYS:
                 if s == sec and values.get(k):
                     values[k] = _resolve(values[k], base_dir)
+            f = values.get("factory") if sec == "env" else None
+            if isinstance(f, str) and ".py:" in f:  # a file's path, relative to this config
+                path, attr = f.rsplit(":", 1)
+                values["factory"] = f"{_resolve(path, base_dir)}:{attr}"
         sections[sec] = _section(sec, values, getattr(base, sec))
     return base.replace(**sections)
 

@@ -335,9 +335,24 @@ def fresh_run_dir(run_dir: str) -> None:
 # --------------------------------------------------------------------------- the env stack
 
 
+def load_env_factory(cfg: Config) -> None:
+    """Register the system that env.factory names (``envs.load_factory``), if any; its name
+    must be env.name."""
+    if not cfg.env.factory:
+        return
+    try:
+        reg = envs.load_factory(cfg.env.factory)
+    except ValueError as e:
+        raise ConfigError(f"env.factory: {e}") from None
+    if reg.name != cfg.env.name:
+        raise ConfigError(f"env.name = {cfg.env.name!r}, but env.factory = {cfg.env.factory!r} "
+                          f"registers {reg.name!r}: set env.name = {reg.name!r}")
+
+
 def env_config(cfg: Config, spec):
     """The env's config (``envs.config``): its defaults, the spec's horizon and initial set,
-    env.dt, then env.overrides."""
+    env.dt, then env.overrides (env.factory is loaded first)."""
+    load_env_factory(cfg)
     kw: dict = {"horizon": float(spec.horizon)}
     if spec.initial:
         kw["initial"] = {k: tuple(v) for k, v in spec.initial.items()}

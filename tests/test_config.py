@@ -121,12 +121,14 @@ def test_tube_options_is_an_error_naming_the_flat_form(tmp_path):
 
 
 def test_tube_keys_are_the_synthesis_settings():
-    """[tube] takes exactly the spec file's [tube] keys (SynthesisSettings' fields) and path."""
+    """[tube] takes exactly the spec file's [tube] keys (SynthesisSettings' fields), path and
+    the planner's keys."""
     import dataclasses
 
+    from stt_rl.task import PLAN_KEYS
     from stt_rl.tubes import SynthesisSettings
 
-    assert {f.name for f in dataclasses.fields(C.TubeConfig)} - {"path"} == \
+    assert {f.name for f in dataclasses.fields(C.TubeConfig)} - {"path"} - set(PLAN_KEYS) == \
         {f.name for f in dataclasses.fields(SynthesisSettings)}
 
 
