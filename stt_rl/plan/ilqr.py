@@ -52,8 +52,7 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
 
     def iterate(c, tau):
         X, Z, tr = c
-        J0 = objective(X, Z, tau)
-        gx, gz = jax.grad(objective, argnums=(0, 1))(X, Z, tau)
+        J0, (gx, gz) = jax.value_and_grad(objective, argnums=(0, 1))(X, Z, tau)
         A = jax.vmap(jax.jacfwd(step_z, 0))(X[:-1], Z)
         B = jax.vmap(jax.jacfwd(step_z, 1))(X[:-1], Z)
         Wk = tr * W if curvature is None else tr * W + jnp.diag(jnp.asarray(curvature, jnp.float32))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -37,7 +38,12 @@ from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
 
-__all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales"]
+__all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales", "FAST_COMPILE"]
+
+# The planner's programs run for milliseconds and compile for seconds: XLA's cheapest backend
+# optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
+# iteration).
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
 
 
 @dataclass(frozen=True)
@@ -151,49 +157,54 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
         return rho / rs - st.pull * pull - st.effort * effort(Z)
 
-    def objective(X, Z, tau):
+    def objective(X, Z, tau, w):
+        """w = (tracking weight, robustness weight): one compiled iLQR serves both stages."""
         rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
+        d = pull_w * (X - g) / rs
         # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
         # loses the input.
         sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
-        return rho / rs - st.effort * effort(Z) - 0.1 * sat
+        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(d * d) - st.effort * effort(Z)
+                - w[1] * 0.1 * sat)
 
-    taus = jnp.asarray(rs * np.geomspace(st.tau[0], st.tau[1], max(st.refine_iterations, 1)),
-                       jnp.float32)
-
+    its = max(st.refine_iterations, st.track_iterations, 1)
     Q = st.lqr_q * jnp.diag(1.0 / s ** 2)
     Rm = st.lqr_r * jnp.diag(1.0 / ul ** 2)
+
+    @partial(jax.jit, compiler_options=FAST_COMPILE)
+    def ilqr(X, Z, taus, w, follow):
+        """``refine`` on the objective with weights w (tracking: (1, 0) with the tracking
+        term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop by a TVLQR along
+        it (``follow`` = 1) or from the rollout of Z (0)."""
+        obj = lambda X, Z, tau: objective(X, Z, tau, w)  # noqa: E731
+        K = follow * tvlqr(system.step, X, system.bounded(Z), Q, Rm)
+        return refine(obj, system, X, Z, K, taus=taus, scales=s, curvature=w[0] * pull_w / rs ** 2)
+
+    rho_taus = jnp.asarray(rs * np.geomspace(st.tau[0], st.tau[1], its), jnp.float32)
+    zero_taus = jnp.full((its,), rs * st.tau[1], jnp.float32)
+    polish_w = jnp.asarray([0.0, 1.0], jnp.float32)
 
     def polish(X, Z):
         """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop."""
         if st.refine_iterations <= 0:
             return X, Z
-        K = tvlqr(system.step, X, system.bounded(Z), Q, Rm)
-        X, Z, _ = refine(objective, system, X, jnp.clip(Z, -2.5, 2.5), K, taus=taus, scales=s)
+        X, Z, _ = ilqr(X, jnp.clip(Z, -2.5, 2.5), rho_taus, polish_w, 1.0)
         return X, Z
 
-    def tracking(X, Z, tau):
-        d = pull_w * (X - g) / rs
-        return -0.5 * jnp.sum(d * d) - st.effort * effort(Z)
-
-    @jax.jit
     def track_then_polish():
         """Stage 0: Gauss-Newton iLQR tracking of the warm start (enough where the warm start is
         a path the system can follow), then the polish."""
         Z = jnp.zeros((T, system.m), jnp.float32)
         X = jnp.zeros((T + 1, n), jnp.float32).at[0].set(x0)
-        zero = jnp.zeros((T, system.m, n), jnp.float32)
-        Xt, Zt, _ = refine(tracking, system, X, Z, zero, taus=jnp.zeros(st.track_iterations),
-                           scales=s, curvature=pull_w / rs ** 2)
+        Xt, Zt, _ = ilqr(X, Z, zero_taus, jnp.asarray([1.0, 0.0], jnp.float32), 0.0)
         return (Xt, Zt) + polish(Xt, Zt)
 
-    @jax.jit
+    @partial(jax.jit, compiler_options=FAST_COMPILE)
     @jax.vmap
-    def sample_then_polish(key):
-        """Stages 1 and 2: receding-horizon MPPI, then the polish."""
-        X, Z = mppi(window_objective, system, x0, T, window=H, stride=Rs, samples=st.samples,
+    def sample(key):
+        """Stage 1: receding-horizon MPPI."""
+        return mppi(window_objective, system, x0, T, window=H, stride=Rs, samples=st.samples,
                     iterations=st.mppi_iterations, noise=st.noise, key=key)
-        return (X, Z) + polish(X, Z)
 
     def judge(Xs):
         r = np.asarray(monitor(spec.formula, Xs[..., idx], dt, variables=svars, until=until))
@@ -209,14 +220,16 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     if not cands_X or np.max(judge(jnp.stack(cands_X))) < st.accept_share * max(r0, 0.0) or \
             np.max(judge(jnp.stack(cands_X))) <= 0:
         keys = jax.random.split(jax.random.PRNGKey(st.seed), st.restarts)
-        Xm, Zm, Xr, Zr = sample_then_polish(keys)
-        cands_X += list(Xm) + list(Xr)
-        cands_Z += list(Zm) + list(Zr)
+        Xm, Zm = sample(keys)
+        for i in range(st.restarts):
+            Xr, Zr = polish(Xm[i], Zm[i])
+            cands_X += [Xm[i], Xr]
+            cands_Z += [Zm[i], Zr]
     Xc, Zc = jnp.stack(cands_X), jnp.stack(cands_Z)
     rho = judge(Xc)
     best = int(np.argmax(rho))
     X, U = Xc[best], system.bounded(Zc[best])
-    K = tvlqr(system.step, X, U, Q, Rm)
+    K = jax.jit(tvlqr, static_argnums=0, compiler_options=FAST_COMPILE)(system.step, X, U, Q, Rm)
     u = np.asarray(U, np.float64)
     return Reference(
         t=np.arange(T + 1) * dt, states=np.asarray(X, np.float64), inputs=u,

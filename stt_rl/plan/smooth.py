@@ -9,12 +9,18 @@ robustness as tau -> 0 (``softmin`` is below ``min`` by at most ``tau log w`` ov
 It is the planner's objective, never a judge: the plan is checked by the monitor
 (``stt_rl.stl.robustness``) with the hard semantics.
 
-Windows are reduced in O(T log w) on disjoint power-of-two blocks (the soft reductions are not
-idempotent, so the overlapping blocks of the hard monitor would count samples twice).
+With a temperature, a window is reduced densely: one gather of the [T, w] window samples and one
+log-sum-exp over them (a running one, ``cumlogsumexp``, for until), which XLA compiles and
+differentiates in a handful of operations whatever the formula's windows (the doubling scheme's
+many slices made the gradient's compilation the planner's main cost). At temperature 0 (the
+monitor's max/min, used where no gradient is needed) windows use O(T log w) doubling on disjoint
+power-of-two blocks.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from stt_rl.stl.formula import Always, And, Eventually, Implies, Not, Or, Release, Until, is_atom
 from stt_rl.stl.robustness import _Eval, interval_samples
@@ -45,6 +51,37 @@ def _fit(x, start: int, n: int, fill: float):
     if y.shape[-1] < n:
         y = jnp.concatenate([y, jnp.full(x.shape[:-1] + (n - y.shape[-1],), fill, x.dtype)], -1)
     return y
+
+
+def _gather(x, ka: int, w: int, out_len: int, fill: float):
+    """[..., out_len, w]: x[..., k + ka + j] for j < w, ``fill`` past the end (one gather)."""
+    p = _fit(x, ka, out_len + w - 1, fill)
+    idx = np.arange(out_len)[:, None] + np.arange(w)[None, :]
+    return p[..., idx]
+
+
+def _soft_window(x, ka: int, kb: int, out_len: int, tau, sign: float):
+    """Dense soft min (sign = -1) or max (sign = +1) of x over [k + ka, k + kb]."""
+    w = kb - ka + 1
+    ident = -sign * jnp.inf
+    if w <= 0:
+        return jnp.full(x.shape[:-1] + (out_len,), ident, x.dtype)
+    v = _gather(x, ka, w, out_len, ident)
+    return sign * tau * jax.nn.logsumexp(sign * v / tau, axis=-1)
+
+
+def _soft_until(r1, r2, ka: int, kb: int, out_len: int, tau):
+    """Dense soft ``max_{j<w} min(r2[k+ka+j], min_{i<j} r1[k+ka+i])`` (a running soft min)."""
+    w = kb - ka + 1
+    if w <= 0:
+        return jnp.full(r1.shape[:-1] + (out_len,), -jnp.inf, r1.dtype)
+    v1 = _gather(r1, ka, w, out_len, jnp.inf)
+    v2 = _gather(r2, ka, w, out_len, -jnp.inf)
+    # min over i < j of r1: the running soft min over the window's first j samples (+inf at j = 0)
+    run = -tau * jax.lax.cumlogsumexp(-v1 / tau, axis=v1.ndim - 1)
+    run = jnp.concatenate([jnp.full(run.shape[:-1] + (1,), jnp.inf, run.dtype), run[..., :-1]], -1)
+    inner = softmin(v2, run, tau)
+    return tau * jax.nn.logsumexp(inner / tau, axis=-1)
 
 
 def _window(x, ka: int, kb: int, out_len: int, op, identity: float):
@@ -109,6 +146,10 @@ class _SoftEval(_Eval):
             out = op(out, x, self.tau)
         return out
 
+    @property
+    def hard(self) -> bool:
+        return isinstance(self.tau, (int, float)) and self.tau == 0
+
     def _eval(self, f, L: int):
         tau = self.tau
         if isinstance(f, And):
@@ -120,9 +161,11 @@ class _SoftEval(_Eval):
         if isinstance(f, (Always, Eventually)):
             ka, kb, Lc = self._child_len(f, L)
             r = self(f.arg, Lc)
+            if not self.hard:
+                return _soft_window(r, ka, kb, L, tau, -1.0 if isinstance(f, Always) else 1.0)
             if isinstance(f, Always):
-                return _window(r, ka, kb, L, lambda a, b: softmin(a, b, tau), jnp.inf)
-            return _window(r, ka, kb, L, lambda a, b: softmax(a, b, tau), -jnp.inf)
+                return _window(r, ka, kb, L, jnp.minimum, jnp.inf)
+            return _window(r, ka, kb, L, jnp.maximum, -jnp.inf)
         if isinstance(f, (Until, Release)):
             ka, kb, Lc = self._child_len(f, L)
             r1, r2 = self(f.lhs, Lc), self(f.rhs, Lc)
@@ -136,13 +179,15 @@ class _SoftEval(_Eval):
         return r
 
     def _until(self, r1, r2, ka, kb, L):
+        until = _until if self.hard else _soft_until
         if self.until == "paper":
-            return _until(r1, softmin(r1, r2, self.tau), ka, kb, L, self.tau)
-        u = _until(r1, r2, ka, kb, L, self.tau)
+            return until(r1, softmin(r1, r2, self.tau), ka, kb, L, self.tau)
+        u = until(r1, r2, ka, kb, L, self.tau)
         if ka <= 0:
             return u
-        return softmin(_window(r1, 0, ka - 1, L, lambda a, b: softmin(a, b, self.tau), jnp.inf),
-                       u, self.tau)
+        before = (_window(r1, 0, ka - 1, L, jnp.minimum, jnp.inf) if self.hard
+                  else _soft_window(r1, 0, ka - 1, L, self.tau, -1.0))
+        return softmin(before, u, self.tau)
 
 
 def soft_robustness(formula, signal, dt: float, names, tau: float, until: str = "paper", *,
