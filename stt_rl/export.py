@@ -16,7 +16,9 @@ action's physical input u [B, m], inside the input set. DIR gets:
   kernel``, ...) and the tables of the observation's parts (``obs/tube_features/centre``, ...),
   which ``stt_rl.load_policy`` evaluates with jax and numpy alone;
 - ``actor/``: the actor's parameters as an orbax checkpoint (``load_actor_params(DIR)``), for flax;
-- ``tube.json``: the tube the policy was trained on (``stt_rl.tubes.load``).
+- ``tube.json``: the tube the policy was trained on (``stt_rl.tubes.load``);
+- with ``--onnx``: ``policy.onnx``, pi converted by jax2onnx (inputs x [B, n] and t [B], output
+  u [B, m]; the ``[onnx]`` extra: jax2onnx and onnxruntime, which checks it).
 
 pi is built from the trainer's own code: the observation by the env stack's wrappers
 (``envs.aids.observation``), the network input by ``Trainer.features``, the action by
@@ -26,6 +28,7 @@ pi is built from the trainer's own code: the observation by the env stack's wrap
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
@@ -51,10 +54,11 @@ from stt_rl.config import ConfigError
 from stt_rl.evaluate import _checkpoint_step
 
 __all__ = ["export_run", "policy_function", "sample_points", "load_actor_params", "ExportError",
-           "main", "ACTOR_DIR", "TUBE_FILE", "PLATFORMS", "CHECK_TOLERANCE"]
+           "main", "ACTOR_DIR", "TUBE_FILE", "ONNX_FILE", "PLATFORMS", "CHECK_TOLERANCE"]
 
 ACTOR_DIR = "actor"
 TUBE_FILE = "tube.json"
+ONNX_FILE = "policy.onnx"
 PLATFORMS = ("cpu", "cuda")
 # On the normalized action (u over the input set's half-range): a few float32 roundings.
 CHECK_TOLERANCE = 1e-5
@@ -150,9 +154,11 @@ def _parts(cfg, env) -> tuple[list[dict], dict]:
             part.update(variables=[env.state_names[i] for i in tb.index],
                         lookahead=[float(d) for d in cfg.aids.tube_lookahead],
                         rate_scale=[float(v) for v in scale[tb.index]], clip=float(aids.FEATURE_CLIP),
+                        reference_input=bool(tb.feedforward.shape[-1]),
                         value="per tube variable e = (x - c(k)) / h(k), then c'(k) / rate_scale, "
-                              "then (c(k + lookahead) - c(k)) / h(k) per lookahead; e and the moves clipped")
-            for key in ("index", "centre", "half", "rate", "ahead"):
+                              "then (c(k + lookahead) - c(k)) / h(k) per lookahead, e and the moves "
+                              "clipped; then the planned reference's input u*(k) over its limit")
+            for key in ("index", "centre", "half", "rate", "ahead", "feedforward"):
                 arrays[f"obs/{name}/{key}"] = np.asarray(getattr(tb, key))
         else:  # a part added to envs.aids.OBSERVATION_PARTS needs its data here and in stt_rl.policy
             raise ExportError(f"observation part {name!r}: the exporter does not know what it needs")
@@ -197,6 +203,8 @@ def _prepare(out_dir: str) -> None:
         raise ConfigError(f"-o {out_dir}: cannot create it: {e.strerror}") from None
     if os.path.isdir(os.path.join(out_dir, ACTOR_DIR)):
         shutil.rmtree(os.path.join(out_dir, ACTOR_DIR))
+    if os.path.isfile(os.path.join(out_dir, ONNX_FILE)):  # an earlier export's, not this one's
+        os.remove(os.path.join(out_dir, ONNX_FILE))
 
 
 def _serialize(pi: Callable, n: int) -> tuple[bytes, tuple[str, ...], int]:
@@ -215,6 +223,30 @@ def _serialize(pi: Callable, n: int) -> tuple[bytes, tuple[str, ...], int]:
     return bytes(data), tuple(exp.platforms), int(exp.calling_convention_version)
 
 
+_NO_ONNX = "--onnx needs jax2onnx (and onnxruntime to check it): pip install 'stt-rl[onnx]'"
+
+
+def _onnx(pi: Callable, n: int, m: int, path: str) -> dict:
+    """pi converted to ONNX by jax2onnx (symbolic batch B) and written to `path`."""
+    import jax2onnx  # the optional [onnx] extra, only for --onnx (its first conversion takes ~20 s)
+
+    model = jax2onnx.to_onnx(pi, [("B", n), ("B",)], input_names=["x", "t"], output_names=["u"])
+    with open(path, "wb") as f:
+        f.write(model.SerializeToString())
+    return {"file": os.path.basename(path), "inputs": [f"x f32[B, {n}]", "t f32[B]"], "output": f"u f32[B, {m}]",
+            "opset": int(model.opset_import[0].version), "ops": sorted({node.op_type for node in model.graph.node})}
+
+
+def _onnx_outputs(path: str, x, t):
+    """u of the ONNX model at `path` run by onnxruntime, or None without onnxruntime."""
+    try:
+        import onnxruntime
+    except ImportError:
+        return None
+    session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+    return session.run(["u"], {"x": np.asarray(x, np.float32), "t": np.asarray(t, np.float32)})[0]
+
+
 def load_actor_params(out_dir: str):
     """The actor's flax parameters of an export DIR, from its orbax checkpoint (``actor/``):
     ``stt_rl.sac.networks.Actor(m, hidden_sizes, layer_norm).apply(params, features)``."""
@@ -226,13 +258,17 @@ def load_actor_params(out_dir: str):
 
 
 def _check(out_dir: str, pi: Callable, task, cfg, count: int, seed: int) -> dict:
-    """How far load_policy(DIR) and the jax.export artifact are from pi on `count` random (x, t)."""
+    """How far load_policy(DIR) (numpy, jax), the jax.export artifact and the ONNX model (where
+    written, with onnxruntime) are from pi on `count` random (x, t)."""
     x, t = sample_points(task, jax.random.PRNGKey(seed), count, obs_scale=cfg.sac.obs_scale)
     want = np.asarray(jax.jit(pi)(x, t))
     input_set = task.env.input_limit.describe()
-    pol, exp = policy_mod.load_policy(out_dir), policy_mod.load_policy(out_dir, exported=True)
-    got = {"load_policy_numpy": pol(x, t), "load_policy_jax": pol(jnp.asarray(x), jnp.asarray(t)),
-           "jax_export": exp(x, t)}
+    got = {f"load_policy_{b}": policy_mod.load_policy(out_dir, backend=b)(x, t) for b in policy_mod.BACKENDS}
+    onnx_path = os.path.join(out_dir, ONNX_FILE)
+    if os.path.isfile(onnx_path):
+        u = _onnx_outputs(onnx_path, x, t)
+        if u is not None:
+            got["onnxruntime"] = u
     gaps = {name: _normalized_gap(u, want, input_set) for name, u in got.items()}
     result = {"samples": int(count), "seed": int(seed), "tolerance": CHECK_TOLERANCE,
               "max_normalized_gap": gaps, "passed": all(g <= CHECK_TOLERANCE for g in gaps.values())}
@@ -243,12 +279,14 @@ def _check(out_dir: str, pi: Callable, task, cfg, count: int, seed: int) -> dict
 
 
 def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_index: int = 0,
-               check_samples: int = 1000) -> dict:
+               check_samples: int = 1000, onnx: bool = False) -> dict:
     """Export the actor of `run_dir` at `checkpoint` ("best", "last" or an env-step count; seed
-    `seed_index` of a multi-seed run) into `out_dir` (module doc), checked on `check_samples`
-    random (x, t). Returns policy.json's content."""
+    `seed_index` of a multi-seed run) into `out_dir` (module doc), also as ONNX with `onnx`,
+    checked on `check_samples` random (x, t). Returns policy.json's content."""
     if not os.path.isfile(os.path.join(run_dir, "config.toml")):
         raise ConfigError(f"{run_dir}: not a run directory (no config.toml)")
+    if onnx and importlib.util.find_spec("jax2onnx") is None:
+        raise ConfigError(_NO_ONNX)
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     task = task_mod.build_task(cfg, run_dir=run_dir)
     cfg = task.config  # every default chosen (task.resolve)
@@ -278,6 +316,7 @@ def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_ind
     with ocp.StandardCheckpointer() as c:
         c.save(os.path.abspath(os.path.join(out_dir, ACTOR_DIR)), params)
     task.tube.save(os.path.join(out_dir, TUBE_FILE))
+    onnx_meta = _onnx(pi, len(env.state_names), int(env.action_size), os.path.join(out_dir, ONNX_FILE)) if onnx else None
 
     n, m = len(env.state_names), int(env.action_size)
     meta = {
@@ -311,6 +350,9 @@ def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_ind
                      "platforms": list(platforms), "calling_convention_version": ccv,
                      "args": [f"x f32[B, {n}]", "t f32[B]"], "result": f"u f32[B, {m}]"},
     }
+    if onnx_meta is not None:
+        meta["files"]["onnx"] = ONNX_FILE
+        meta["onnx"] = onnx_meta
     path = os.path.join(out_dir, policy_mod.POLICY_FILE)
     _write_json(path, meta)
     meta["check"] = _check(out_dir, pi, task, cfg, check_samples, seed=int(cfg.run.seed))
@@ -334,6 +376,8 @@ def main(argv=None) -> int:
     p.add_argument("-o", "--out", required=True, help="the export directory (new, empty, or an earlier export)")
     p.add_argument("--checkpoint", default="best", help="best, last, or the env-step count of a checkpoint")
     p.add_argument("--seed-index", type=int, default=0, help="which seed of a multi-seed run (default 0)")
+    p.add_argument("--onnx", action="store_true",
+                   help=f"also write {ONNX_FILE} (jax2onnx; the [onnx] extra: pip install 'stt-rl[onnx]')")
     p.add_argument("--check-samples", type=int, default=1000,
                    help="random (x, t) on which the export is checked against the actor (default 1000)")
     a = p.parse_args(argv)
@@ -341,7 +385,7 @@ def main(argv=None) -> int:
         p.error(f"--check-samples must be >= 1, got {a.check_samples}")
     try:
         meta = export_run(a.run_dir, a.out, checkpoint=a.checkpoint, seed_index=a.seed_index,
-                          check_samples=a.check_samples)
+                          check_samples=a.check_samples, onnx=a.onnx)
     except (task_mod.USER_ERRORS + (policy_mod.PolicyError,)) as e:
         print(f"export: {task_mod.error_line(e) if isinstance(e, task_mod.USER_ERRORS) else e}", file=sys.stderr)
         return 2

@@ -11,11 +11,12 @@ onto the input set. The run held each action for ``pi.action_repeat`` steps of d
 that does the same calls pi every ``pi.action_repeat * pi.dt`` seconds.
 
 This module needs jax and numpy only (no trainer, flax, optax, orbax, brax or MuJoCo), so a
-controller runs where the training stack is not installed. By default the network is evaluated
-from ``policy.npz`` (its parameters and the tube-feature table) in plain jax; with
-``exported=True`` the ``jax.export`` artifact ``policy.jaxexport`` runs instead (jax's
-deserializer also needs the ``flatbuffers`` package). The exporter checks that both agree with the
-trained actor before it writes DIR.
+controller runs where the training stack is not installed. Three backends evaluate the network:
+"jax" (default: the parameters and tables of ``policy.npz`` in jitted jax, the trained actor's
+numbers), "numpy" (the same code in numpy: nothing to compile, within float32 rounding of the
+actor) and "export" (the ``jax.export`` artifact ``policy.jaxexport``; jax's deserializer also
+needs the ``flatbuffers`` package). The exporter checks all three against the trained actor before
+it writes DIR.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import export as jax_export
 
-__all__ = ["load_policy", "Policy", "PolicyError", "step_of", "POLICY_FILE", "ARRAYS_FILE", "EXPORT_FILE",
+__all__ = ["load_policy", "Policy", "PolicyError", "step_of", "BACKENDS", "POLICY_FILE", "ARRAYS_FILE", "EXPORT_FILE",
            "SCHEMA", "SCHEMA_VERSION"]
 
 POLICY_FILE = "policy.json"
@@ -77,6 +78,7 @@ def _tube_part(part: dict, arrays: dict) -> Callable:
     pre = f"obs/{part['name']}/"
     index = np.asarray(arrays[pre + "index"], np.int32)
     centre, half, rate, ahead = (np.asarray(arrays[pre + k], np.float32) for k in ("centre", "half", "rate", "ahead"))
+    ff = np.asarray(arrays.get(pre + "feedforward", np.zeros((1, 0))), np.float32)
     clip = np.float32(part["clip"])
 
     def features(xp, x, k):  # envs.aids.tube_features
@@ -84,6 +86,8 @@ def _tube_part(part: dict, arrays: dict) -> Callable:
         parts = [xp.clip(e, -clip, clip), xp.asarray(rate)[k]]
         if ahead.shape[-1]:
             parts.append(xp.clip(xp.asarray(ahead)[k], -clip, clip))
+        if ff.shape[-1]:  # the planned reference's input, a function of k alone
+            parts.append(xp.broadcast_to(xp.asarray(ff)[k], e.shape[:-1] + ff.shape[-1:]))
         return xp.concatenate(parts, axis=-1)
 
     return features
@@ -198,18 +202,22 @@ def _input_map(spec: dict) -> Callable:
 # --------------------------------------------------------------------------- the policy
 
 
+BACKENDS = ("jax", "numpy", "export")
+
+
 class Policy:
     """u = pi(x, t): a trained controller (module doc). Attributes: state_names, input_set (the
     input set as policy.json describes it), dt, horizon, num_steps, action_repeat, action_size,
-    meta (all of policy.json), directory.
+    backend, meta (all of policy.json), directory.
 
     numpy in, numpy out: states and times given as numpy arrays, lists or floats are evaluated
-    with numpy (nothing to compile). jax in, jax out: a jax array (or a tracer, under jit or vmap)
-    goes through the jitted jax function."""
+    by the backend and come back as a numpy array. jax in, jax out: jax arrays (or tracers, under
+    jit or vmap) go through the jax function and come back as a jax array."""
 
-    def __init__(self, directory: str, meta: dict, numpy_fn: Callable, jax_fn: Callable):
+    def __init__(self, directory: str, meta: dict, backend: str, concrete_fn: Callable, jax_fn: Callable):
         self.directory = directory
         self.meta = meta
+        self.backend = backend
         self.state_names = tuple(meta["state_names"])
         self.input_set = dict(meta["input"])
         self.dt = float(meta["dt"])
@@ -217,7 +225,7 @@ class Policy:
         self.num_steps = int(meta["num_steps"])
         self.action_repeat = int(meta.get("action_repeat", 1))
         self.action_size = int(meta["network"]["action_size"])
-        self._numpy, self._jax = numpy_fn, jax_fn
+        self._concrete, self._jax = concrete_fn, jax_fn
 
     def __call__(self, x, t):
         """u [B, m] (or [m]) for states x [B, n] (or [n]) in the order of state_names at times
@@ -234,16 +242,17 @@ class Policy:
         if t.ndim > 1 or (t.ndim == 1 and t.shape[0] != xb.shape[0]):
             raise ValueError(f"t must be a scalar or [B] with B = {xb.shape[0]} (one time a state), "
                              f"got shape {tuple(t.shape)}")
-        u = (self._jax if use_jax else self._numpy)(xb, xp.broadcast_to(t, (xb.shape[0],)))
+        u = (self._jax if use_jax else self._concrete)(xb, xp.broadcast_to(t, (xb.shape[0],)))
         return u[0] if single else u
 
     def __repr__(self) -> str:
         src = self.meta.get("source", {})
         return (f"Policy({self.directory!r}: {len(self.state_names)} states -> {self.action_size} inputs, "
-                f"dt {self.dt:g} s, horizon {self.horizon:g} s, from {src.get('env_steps', '?')} env steps)")
+                f"dt {self.dt:g} s, horizon {self.horizon:g} s, from {src.get('env_steps', '?')} env steps, "
+                f"backend {self.backend})")
 
 
-def _from_arrays(directory: str, meta: dict) -> tuple[Callable, Callable]:
+def _from_arrays(directory: str, meta: dict, backend: str) -> tuple[Callable, Callable]:
     path = os.path.join(directory, ARRAYS_FILE)
     try:
         with np.load(path) as z:
@@ -258,7 +267,10 @@ def _from_arrays(directory: str, meta: dict) -> tuple[Callable, Callable]:
     def pi(xp, x, t):
         return to_input(xp, act(xp, features(xp, obs(xp, x, step_of(t, dt, K, xp)))))
 
-    return (lambda x, t: pi(np, x, t)), jax.jit(lambda x, t: pi(jnp, x, t))
+    jitted = jax.jit(lambda x, t: pi(jnp, x, t))
+    if backend == "numpy":
+        return (lambda x, t: pi(np, x, t)), jitted
+    return (lambda x, t: np.asarray(jitted(x, t))), jitted
 
 
 def _from_export(directory: str) -> tuple[Callable, Callable]:
@@ -273,16 +285,20 @@ def _from_export(directory: str) -> tuple[Callable, Callable]:
                           f"(pip install flatbuffers): {e}") from None
     except Exception as e:  # a corrupt or incompatible artifact: jax raises assorted errors
         raise PolicyError(f"{path}: jax.export could not read it ({type(e).__name__}: {e}); "
-                          f"load_policy(DIR) without exported=True uses {ARRAYS_FILE}") from None
+                          f"load_policy(DIR) with the jax or numpy backend uses {ARRAYS_FILE}") from None
     call = jax.jit(exported.call)
     return (lambda x, t: np.asarray(call(x, t))), call
 
 
-def load_policy(directory: str | os.PathLike, *, exported: bool = False) -> Policy:
-    """The controller u = pi(x, t) exported into `directory` (module doc). `exported`: run the
-    jax.export artifact (policy.jaxexport) instead of the parameters in policy.npz. A directory
-    that holds no exported policy is a PolicyError."""
+def load_policy(directory: str | os.PathLike, *, backend: str = "jax") -> Policy:
+    """The controller u = pi(x, t) exported into `directory` (module doc). `backend`: "jax" (the
+    parameters of policy.npz in jitted jax: the trained actor's numbers; each new batch size
+    compiles once, ~0.3 s on a CPU), "numpy" (the same in numpy: nothing to compile, within
+    float32 rounding of the actor, ~1e-6 of the input range) or "export" (the jax.export artifact,
+    policy.jaxexport; needs flatbuffers). A directory that holds no exported policy is a PolicyError."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
     directory = os.fspath(directory)
     meta = _read(directory)
-    fns = _from_export(directory) if exported else _from_arrays(directory, meta)
-    return Policy(directory, meta, *fns)
+    fns = _from_export(directory) if backend == "export" else _from_arrays(directory, meta, backend)
+    return Policy(directory, meta, backend, *fns)

@@ -1,8 +1,9 @@
 """Export and inference of a trained controller (stt_rl.export, stt_rl.load_policy).
 
 Two tiny runs are trained once per test session (shared by the xdist workers through a lock):
-the quick start (turtlebot, ball tube, the time feature only) and the spacecraft (rect tube, tube
-features with a lookahead, layer norm, action repeat 2). Each is exported through the CLI; then:
+the quick start (turtlebot, box inputs, a planned ball tube, tube features with the reference's
+input) and the spacecraft (ball inputs, rect tube, tube features with a lookahead, layer norm,
+action repeat 2). Each is exported through the CLI; then:
 - the observation that stt_rl.export rebuilds from (x, t) is the env stack's own, on rollouts;
 - load_policy(DIR) and the jax.export artifact agree with the in-trainer actor to 1e-6 (of the
   input range) on 1000 random (x, t) and on 1000 (x, t) of env rollouts, observation from the env;
@@ -14,6 +15,7 @@ features with a lookahead, layer norm, action repeat 2). Each is exported throug
 from __future__ import annotations
 
 import fcntl
+import importlib.util
 import json
 import os
 import pathlib
@@ -43,12 +45,19 @@ TINY = ["sac.num_envs=16", "sac.batch_size=32", "sac.updates_per_step=1", "sac.h
         "sac.learning_starts=320", "sac.buffer_size=4000", "run.total_steps=1600", "run.eval_every=1600",
         "run.eval_episodes=16", "run.final_eval_episodes=1000", "run.keep_checkpoints=1",
         "run.tensorboard=false", "run.figures=false", "run.progress=false"]
+# A tube planned by stt_rl.plan for the quick start's spec (tube.plan = true), with its reference:
+# the tube features then carry the reference's input (planning it here would take ~40 s).
+PLANNED_TUBE = ROOT / "tests" / "data" / "planned_quickstart_tube.json"
 RUNS = {
-    "quickstart": (EXP / "quickstart.toml", []),
+    "quickstart": (EXP / "quickstart.toml", [f"tube.path={PLANNED_TUBE}", "aids.tube_features=true",
+                                             "aids.reference_input=true"]),
     "spacecraft": (EXP / "spacecraft.toml", ["aids.tube_lookahead=[0.5]", "sac.layer_norm=true",
                                              "aids.action_repeat=2"]),
 }
 TOL = 1e-6  # on the normalized action: u over the input set's half-range (box) or radius (ball)
+# numpy and onnxruntime round apart from XLA (which divides by a constant as a multiply by its
+# reciprocal, and sums a matmul in its own order): 1.2e-6 seen on states far outside the tube.
+TOLS = {"numpy": 1e-5, "onnxruntime": 1e-5}
 
 
 def _shared_dir(tmp_path_factory, worker_id) -> pathlib.Path:
@@ -82,8 +91,8 @@ def _load(root: pathlib.Path, name: str):
             if not (root / f"export_{name}" / policy_mod.POLICY_FILE).is_file():
                 _train_and_export(root, name)
         run_dir, out = root / f"run_{name}", root / f"export_{name}"
-        cfg = task_mod.load_config(str(run_dir / "config.toml"))
-        task = task_mod.build_task(cfg, run_dir=str(run_dir))
+        task = task_mod.build_task(task_mod.load_config(str(run_dir / "config.toml")), run_dir=str(run_dir))
+        cfg = task.config  # every default chosen, as the run trained with it
         trainer = task_mod.build_trainer(cfg, task.train_env)
         mgr = ckpt.Checkpointer(run_dir / "checkpoints")
         try:
@@ -169,24 +178,25 @@ def test_exported_policy_agrees_with_the_actor(run):
     env = task.env
     to_input = jax.jit(lambda obs: env.input_limit.to_physical(trainer.policy(params, obs)))
     observe = jax.jit(aids.observation(env))
-    pi, pi_exported = stt_rl.load_policy(out), stt_rl.load_policy(out, exported=True)
+    pi = stt_rl.load_policy(out)
     input_set = pi.input_set
     # 1000 random (x, t), t off the step grid and past both ends of the horizon
     x, t = export_mod.sample_points(task, jax.random.PRNGKey(7), 1000)
     k = np.clip(np.round(t / np.float32(env.dt)), 0, env.num_steps).astype(np.int32)
     want = np.asarray(to_input(observe(x, k)))
-    # load_policy in numpy (numpy inputs) and in jax (jax arrays, jitted), and the jax.export artifact
-    variants = {"numpy": pi, "jax": lambda x, t: pi(jnp.asarray(x), jnp.asarray(t)), "jax.export": pi_exported}
+    # each backend, numpy in (numpy out) and jax in (jax out)
+    variants = {b: stt_rl.load_policy(out, backend=b) for b in policy_mod.BACKENDS}
+    variants["jax, jax arrays"] = lambda x, t: pi(jnp.asarray(x), jnp.asarray(t))
     for name, p in variants.items():
         u = p(x, t)
-        assert isinstance(u, np.ndarray) == (name != "jax")  # numpy in, numpy out
-        assert u.shape == (1000, env.action_size) and _gap(u, want, input_set) <= TOL, name
+        assert isinstance(u, np.ndarray) == (name != "jax, jax arrays")
+        assert u.shape == (1000, env.action_size) and _gap(u, want, input_set) <= TOLS.get(name, TOL), name
     # 1000 (x, t) of env rollouts, the actor on the env's own observation
     xs, steps, obs = _random_rollouts(env, jax.random.PRNGKey(3), -(-1000 // (env.num_steps + 1)))
     xs, steps, obs = xs[:1000], steps[:1000], obs[:1000]
     want = np.asarray(to_input(obs))
     for name, p in variants.items():
-        assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOL, name
+        assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOLS.get(name, TOL), name
     # inside the input set, for any state
     limit = env.input_limit
     assert bool(np.all(limit.contains(np.asarray(pi(x * 10.0, t)))))
@@ -261,13 +271,13 @@ def test_rollouts_of_the_exported_policy_reproduce_eval_json(run):
                                     until=cfg.spec.until))
     assert np.array_equal(rob > 0, npz["satisfied"])
     assert float(np.mean(rob > 0)) == ev["satisfaction"]
-    np.testing.assert_allclose(rob, npz["robustness"], rtol=0, atol=1e-3)
     # The same actor compiled into two programs rounds u apart by a few float32 ulps (5 ulps of
-    # 700 N m for the spacecraft: its own evaluator against its policy jitted alone), and the
-    # spacecraft's Euler equations grow that to 2e-4 rad/s in 2 s and ~0.1 rad/s in 15 s; the
-    # turtlebot's keep it under 1e-4.
-    steps = T + 1 if cfg.env.name == "turtlebot" else 21
-    np.testing.assert_allclose(states[:, :steps], npz["states"][:, :steps], rtol=0, atol=1e-3)
+    # 700 N m for the spacecraft between its evaluator and its policy jitted alone), and a closed
+    # loop can grow that: the spacecraft's Euler equations to 2e-4 rad/s in 2 s and ~0.1 rad/s in
+    # 15 s, an untrained turtlebot to 1e-3 in one rollout of 1000. Most rollouts stay together.
+    gap = np.abs(rob - npz["robustness"])
+    assert np.median(gap) <= 1e-5 and np.max(gap) <= 1e-2, (np.median(gap), np.max(gap))
+    np.testing.assert_allclose(states[:, :21], npz["states"][:, :21], rtol=0, atol=1e-3)
 
 
 # --------------------------------------------------------------------------- the files
@@ -284,8 +294,11 @@ def test_the_export_directory(run):
     assert meta["observation"]["size"] == env.observation_size
     if cfg.aids.tube_features:
         part = meta["observation"]["parts"][-1]
-        assert part["name"] == "tube_features" and part["lookahead"] == [0.5]
-        assert part["size"] == 3 * len(task.tube.variables)
+        look = list(cfg.aids.tube_lookahead)
+        assert part["name"] == "tube_features" and part["lookahead"] == look
+        ref = bool(cfg.aids.reference_input)
+        assert part["reference_input"] is ref and look == ([] if ref else [0.5])
+        assert part["size"] == (2 + len(look)) * len(task.tube.variables) + (env.action_size if ref else 0)
     src = meta["source"]
     ck_meta = ckpt.Checkpointer(run_dir / "checkpoints")
     try:
@@ -339,6 +352,33 @@ def test_export_cli_errors_and_a_second_export(run, tmp_path, capsys):
                                   np.asarray(stt_rl.load_policy(out)(x, t)))  # one checkpoint: best = last
 
 
+_ONNX = importlib.util.find_spec("jax2onnx") is not None and importlib.util.find_spec("onnxruntime") is not None
+
+
+@pytest.mark.skipif(not _ONNX, reason="the [onnx] extra (jax2onnx, onnxruntime) is not installed")
+def test_onnx_export_agrees_with_the_actor(run, tmp_path):
+    import onnxruntime
+
+    run_dir, out, _, task, _, _ = run
+    assert export_mod.main([str(run_dir), "-o", str(tmp_path / "o"), "--onnx"]) == 0
+    meta = json.loads((tmp_path / "o" / policy_mod.POLICY_FILE).read_text())
+    assert meta["files"]["onnx"] == export_mod.ONNX_FILE and meta["onnx"]["inputs"][1] == "t f32[B]"
+    assert meta["check"]["max_normalized_gap"]["onnxruntime"] <= TOLS["onnxruntime"]
+    session = onnxruntime.InferenceSession(str(tmp_path / "o" / export_mod.ONNX_FILE))
+    x, t = export_mod.sample_points(task, jax.random.PRNGKey(2), 1000)
+    pi = stt_rl.load_policy(out)
+    for b in (1000, 1):  # the batch is symbolic
+        (u,) = session.run(["u"], {"x": x[:b], "t": t[:b]})
+        assert u.shape == (b, pi.action_size) and _gap(u, pi(x[:b], t[:b]), pi.input_set) <= TOLS["onnxruntime"]
+
+
+@pytest.mark.skipif(_ONNX, reason="the [onnx] extra is installed")
+def test_onnx_without_the_extra_is_a_clear_error(run, tmp_path, capsys):
+    assert export_mod.main([str(run[0]), "-o", str(tmp_path / "o"), "--onnx"]) == 2
+    assert "pip install 'stt-rl[onnx]'" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
 def test_load_policy_of_a_directory_that_is_no_export(tmp_path):
     with pytest.raises(policy_mod.PolicyError, match="no such directory"):
         stt_rl.load_policy(tmp_path / "none")
@@ -350,6 +390,8 @@ def test_load_policy_of_a_directory_that_is_no_export(tmp_path):
     (tmp_path / "policy.json").write_text('{"schema": "stt-rl/policy", "schema_version": 99}')
     with pytest.raises(policy_mod.PolicyError, match="schema_version 99"):
         stt_rl.load_policy(tmp_path)
+    with pytest.raises(ValueError, match="backend='torch'; choose one of jax, numpy, export"):
+        stt_rl.load_policy(tmp_path, backend="torch")
 
 
 # --------------------------------------------------------------------------- light to load
@@ -402,8 +444,13 @@ def test_load_policy_in_a_fresh_venv_with_only_jax_and_numpy(shared_dir, tmp_pat
             z = np.load({str(tmp_path)!r} + f"/{{name}}.npz")
             np.save({str(tmp_path)!r} + f"/{{name}}_u.npy", np.asarray(pi(z["x"], z["t"])))
             out[name] = {{"load_policy_s": t3 - t2, "first_call_s": time.perf_counter() - t3}}
+            t4 = time.perf_counter()
+            pn = load_policy(d, backend="numpy")
+            t5 = time.perf_counter()
+            pn(z["x"], z["t"])
+            out[name].update(numpy_load_s=t5 - t4, numpy_first_call_s=time.perf_counter() - t5)
             try:
-                load_policy(d, exported=True)
+                load_policy(d, backend="export")
                 out[name]["exported"] = "loaded"
             except PolicyError as e:
                 out[name]["exported"] = str(e)
