@@ -21,7 +21,7 @@ def task():
     from stt_rl import task as task_mod
     from stt_rl.sac import make_features
 
-    cfg = task_mod.load_config(os.path.join(ROOT, "experiments", "quickstart.toml"))
+    cfg = task_mod.load_config(os.path.join(ROOT, "tests", "data", "quickstart_fixed.toml"))
     t = task_mod.build_task(cfg)
     return cfg, t, make_features(cfg.sac, len(t.env.state_names))
 

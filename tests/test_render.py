@@ -130,7 +130,7 @@ def tiny_run(tmp_path_factory):
     from stt_rl import train
 
     out = tmp_path_factory.mktemp("render") / "run"
-    assert train.main([os.path.join(EXP, "quickstart.toml"), *TINY, f"run.out_dir={out}", "--no-eval"]) == 0
+    assert train.main([os.path.join(EXP, "..", "tests", "data", "quickstart_fixed.toml"), *TINY, f"run.out_dir={out}", "--no-eval"]) == 0
     return out
 
 

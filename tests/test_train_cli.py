@@ -41,7 +41,7 @@ def _rows(path):
 def full_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("runs")
     out = d / "full"
-    p = _train(["experiments/quickstart.toml", *TINY, f"run.out_dir={out}"])
+    p = _train(["tests/data/quickstart_fixed.toml", *TINY, f"run.out_dir={out}"])
     so, se = p.communicate(timeout=900)
     assert p.returncode == 0, se[-4000:]
     return d, out, so, se
@@ -51,7 +51,7 @@ def test_compile_cache_holds_the_run(tmp_path):
     """--compile-cache DIR: the first run stores its compiled chunk, evaluator and init; a second
     run of the same shapes (another seed) loads them: nothing new is written."""
     cache = tmp_path / "xla"
-    args = ["experiments/quickstart.toml", *TINY, "run.total_steps=1600", "--compile-cache", str(cache),
+    args = ["tests/data/quickstart_fixed.toml", *TINY, "run.total_steps=1600", "--compile-cache", str(cache),
             "run.tensorboard=false"]
     p = _train([*args, f"run.out_dir={tmp_path / 'a'}", "--no-eval"])
     _, se = p.communicate(timeout=900)
@@ -147,7 +147,7 @@ def test_run_dir_holds_everything(full_run):
 def test_resume_after_kill_matches(full_run):
     d, full, _, _ = full_run
     out = d / "killed"
-    args = ["experiments/quickstart.toml", *TINY, f"run.out_dir={out}", f"tube.path={full / 'tube.json'}"]
+    args = ["tests/data/quickstart_fixed.toml", *TINY, f"run.out_dir={out}", f"tube.path={full / 'tube.json'}"]
     p = _train([*args, "--no-eval"])
     ck = out / "checkpoints"
     t0 = time.time()
@@ -193,7 +193,7 @@ def test_evaluate_cli(full_run, tmp_path):
 
 
 def test_cli_errors(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "stt_rl.train", "experiments/quickstart.toml", "sac.nope=1"],
+    r = subprocess.run([sys.executable, "-m", "stt_rl.train", "tests/data/quickstart_fixed.toml", "sac.nope=1"],
                        env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "valid keys of [sac]" in r.stderr
 
@@ -210,7 +210,7 @@ def test_cli_errors(tmp_path):
 def test_cli_errors_found_while_building_the_run(tmp_path, capsys, override, message):
     from stt_rl.train import main
 
-    assert main(["experiments/quickstart.toml", override, f"run.out_dir={tmp_path / 'run'}"]) == 2
+    assert main(["tests/data/quickstart_fixed.toml", override, f"run.out_dir={tmp_path / 'run'}"]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "run").exists() or not os.listdir(tmp_path / "run")  # a failed start leaves nothing
 
@@ -223,7 +223,7 @@ def test_fresh_run_refuses_a_directory_that_holds_a_run(tmp_path, capsys):
         run = tmp_path / held.replace("/", "_")
         (run / held).parent.mkdir(parents=True, exist_ok=True)
         (run / held).write_text("{}") if "." in held else (run / held).mkdir()
-        assert main(["experiments/quickstart.toml", *TINY, f"run.out_dir={run}"]) == 2
+        assert main(["tests/data/quickstart_fixed.toml", *TINY, f"run.out_dir={run}"]) == 2
         err = capsys.readouterr().err
         assert f"config error: run.out_dir: {run} already holds a run ({held.split('/')[0]}" in err
         assert "--resume" in err and len(err.strip().splitlines()) == 1

@@ -13,7 +13,7 @@ from stt_rl import config as C
 from stt_rl import reward, stl
 from stt_rl.task import build_task, load_config
 
-QS = load_config("experiments/quickstart.toml")
+QS = load_config("tests/data/quickstart_fixed.toml")
 
 
 def _task(kind, tmp_path):
@@ -90,7 +90,7 @@ def test_tube_reward_gains_and_unknown_kind():
     with pytest.raises(ValueError, match="reward.kind"):
         reward.wrap(bare, dataclasses.replace(QS.reward, kind="dense"), spec=task.spec, tube=task.tube)
     with pytest.raises(C.ConfigError, match="reward.kind = 'dense'"):
-        load_config("experiments/quickstart.toml", ["reward.kind=dense"])
+        load_config("tests/data/quickstart_fixed.toml", ["reward.kind=dense"])
 
 
 def test_reward_floor_bounds_the_scaled_tube_reward(tmp_path):

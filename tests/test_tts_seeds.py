@@ -38,7 +38,7 @@ def test_first_satisfaction_per_seed(tmp_path):
 
 def test_vmapped_run_writes_seeds_csv(tmp_path):
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "stt_rl.train", "experiments/quickstart.toml", *TINY,
+    r = subprocess.run([sys.executable, "-m", "stt_rl.train", "tests/data/quickstart_fixed.toml", *TINY,
                         f"run.out_dir={out}", "--no-eval"], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-4000:]
     seeds = list(csv.DictReader(open(out / "seeds.csv")))

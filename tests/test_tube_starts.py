@@ -131,7 +131,7 @@ def _has(env, cls):
 
 
 def test_train_task_uses_tube_starts_and_evaluation_does_not():
-    cfg = T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5"])
+    cfg = T.load_config("tests/data/quickstart_fixed.toml", ["aids.tube_starts=0.5"])
     task = T.build_task(cfg)
     assert _has(task.train_env, A.TubeStarts) and not _has(task.env, A.TubeStarts)
     # same state pytree: the trainer's checkpoints restore into either
@@ -139,7 +139,7 @@ def test_train_task_uses_tube_starts_and_evaluation_does_not():
     b = jax.eval_shape(task.train_env.reset, jax.random.PRNGKey(0))
     assert jax.tree.structure(a) == jax.tree.structure(b)
     with pytest.raises(C.ConfigError, match="aids.tube_starts needs a history-free reward"):
-        T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5", "reward.kind=sparse"])
+        T.load_config("tests/data/quickstart_fixed.toml", ["aids.tube_starts=0.5", "reward.kind=sparse"])
 
 
 def test_rates_start_at_the_tube_centres_rate():
@@ -161,10 +161,10 @@ def test_rates_need_rate_variables_and_tube_starts():
     with pytest.raises(ValueError, match="no rate variable"):
         _with_starts("turtlebot", _ball_tube(base.horizon), prob=1.0, rates=True)
     with pytest.raises(C.ConfigError, match="aids.tube_starts_rates needs aids.tube_starts > 0"):
-        T.load_config("experiments/quickstart.toml", ["aids.tube_starts_rates=true"])
+        T.load_config("tests/data/quickstart_fixed.toml", ["aids.tube_starts_rates=true"])
     # the turtlebot has no v_dot: an error of the config, found when the run is built
     with pytest.raises(C.ConfigError, match="aids.tube_starts: tube_starts_rates"):
-        T.build_task(T.load_config("experiments/quickstart.toml", ["aids.tube_starts=0.5",
+        T.build_task(T.load_config("tests/data/quickstart_fixed.toml", ["aids.tube_starts=0.5",
                                                                     "aids.tube_starts_rates=true"]))
 
 
@@ -180,11 +180,11 @@ def test_window_draws_the_start_times_inside_it():
 
 
 def test_episode_length_limits_training_episodes_only():
-    cfg = T.load_config("experiments/quickstart.toml", ["aids.episode_length=1.5"])
+    cfg = T.load_config("tests/data/quickstart_fixed.toml", ["aids.episode_length=1.5"])
     task = T.build_task(cfg)
     assert task.train_env.max_steps == round(1.5 / task.env.dt)
     assert not hasattr(task.env, "max_steps")  # evaluation: the full horizon
     with pytest.raises(C.ConfigError, match="aids.episode_length"):
-        T.load_config("experiments/quickstart.toml", ["aids.episode_length=-1.0"])
+        T.load_config("tests/data/quickstart_fixed.toml", ["aids.episode_length=-1.0"])
     with pytest.raises(C.ConfigError, match="history-free"):
-        T.load_config("experiments/quickstart.toml", ["aids.episode_length=1.0", "reward.kind=sparse"])
+        T.load_config("tests/data/quickstart_fixed.toml", ["aids.episode_length=1.0", "reward.kind=sparse"])
