@@ -20,12 +20,13 @@ import typing
 from dataclasses import dataclass, field
 from typing import Optional, Union
 
-from stt_rl.config_io import ConfigError, build_section, dumps_tables, parse_override, read_toml
+from stt_rl.config_io import (ConfigError, bound, build_section, check_bound, dumps_tables, parse_override,
+                              read_toml)
 
 __all__ = [
     "Config", "EnvConfig", "SpecConfig", "TubeConfig", "RewardConfig", "SACConfig", "AidsConfig",
-    "RunConfig", "ConfigError", "MOVED", "SECTIONS", "load", "from_dict", "apply_overrides",
-    "to_dict", "dumps", "parse_override",
+    "RunConfig", "ConfigError", "MOVED", "SECTIONS", "BOUNDS", "load", "from_dict", "apply_overrides",
+    "check", "to_dict", "dumps", "parse_override",
 ]
 
 
@@ -325,6 +326,46 @@ MOVED = {
 }
 
 
+# The range of every numeric key (each entry of a list key); a float key not listed must still be
+# finite. None ("chosen by stt_rl.task.resolve") is always valid, and the resolved values are
+# checked again (``check``, from ``stt_rl.task.validate``). The tube's synthesis keys are
+# checked by ``stt_rl.tubes.SynthesisSettings`` (also from ``validate``), the cross-key rules by
+# ``validate`` itself.
+BOUNDS = {sec: {k: bound(v) for k, v in rules.items()} for sec, rules in {
+    "env": {"dt": "> 0"},
+    "spec": {"horizon": "> 0"},
+    "tube": {"input_fraction": "(0, 1]", "margin_share": "(0, 1)"},
+    "reward": {"gains": "> 0", "funnel_gamma0": ">= 0", "funnel_rate": "> 0", "scale": "> 0"},
+    "sac": {"num_envs": ">= 1", "batch_size": ">= 1", "updates_per_step": ">= 1",
+            "hidden_sizes": ">= 1 nonempty", "learning_rate": "> 0", "gamma": "(0, 1]",
+            "tau": "(0, 1]", "buffer_size": ">= 1", "learning_starts": ">= 0", "init_alpha": "> 0",
+            "max_grad_norm": ">= 0", "obs_scale": "> 0", "num_seeds": ">= 1", "num_devices": ">= 0"},
+    "aids": {"tube_starts": "[0, 1]", "tube_starts_shrink": "[0, 1]", "tube_starts_window": ">= 0",
+             "tube_lookahead": "> 0", "episode_length": ">= 0", "action_repeat": ">= 1"},
+    "run": {"total_steps": ">= 1", "seed": "[0, 4294967295]", "eval_every": ">= 1",
+            "eval_episodes": ">= 1", "final_eval_episodes": ">= 1", "keep_checkpoints": ">= 1",
+            "log_every": ">= 0"},
+}.items()}
+_FINITE = bound("finite")
+_CHECKED_ELSEWHERE = {"tube", "env.overrides"}  # tubes.SynthesisSettings; the env's own config
+
+
+def _check_value(sec: str, key: str, value) -> None:
+    """A ConfigError naming ``sec.key`` unless `value` is within the key's BOUNDS (finite, at least)."""
+    b = BOUNDS.get(sec, {}).get(key)
+    if b is None and (sec in _CHECKED_ELSEWHERE or f"{sec}.{key}" in _CHECKED_ELSEWHERE):
+        return
+    check_bound(f"{sec}.{key}", value, b or _FINITE)
+
+
+def check(cfg: "Config") -> None:
+    """Every key of `cfg` within its BOUNDS (a ConfigError naming the first that is not)."""
+    for sec in SECTIONS:
+        section = getattr(cfg, sec)
+        for f in dataclasses.fields(section):
+            _check_value(sec, f.name, getattr(section, f.name))
+
+
 def _check_key(sec: str, key: str, value) -> None:
     """The errors of keys that moved or changed meaning, before the generic type check."""
     if (sec, key) in MOVED:
@@ -342,7 +383,10 @@ def _check_key(sec: str, key: str, value) -> None:
 def _section(name: str, values: dict, base=None):
     for k, v in values.items():
         _check_key(name, k, v)
-    return build_section(SECTIONS[name], name, values, base)
+    out = build_section(SECTIONS[name], name, values, base)
+    for k in values:
+        _check_value(name, k, getattr(out, k))
+    return out
 
 
 def from_dict(d: dict, *, base_dir: str | os.PathLike | None = None, base: Config | None = None) -> Config:

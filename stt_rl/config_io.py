@@ -15,13 +15,87 @@ import types
 import typing
 from typing import Any
 
-__all__ = ["ConfigError", "coerce", "type_name", "build_section", "parse_override", "read_toml",
-           "toml_literal", "dumps_tables"]
+__all__ = ["ConfigError", "Bound", "bound", "check_bound", "coerce", "type_name", "build_section",
+           "parse_override", "read_toml", "toml_literal", "dumps_tables"]
 
 
 class ConfigError(ValueError):
     """A config that cannot be used: unknown key, wrong type, bad override syntax, or a setting
     that contradicts another; the message names the key."""
+
+
+class Bound(typing.NamedTuple):
+    """The values a numeric key may take: lo/hi (None: unbounded), each open or closed; every
+    number must also be finite. `nonempty`: a list key needs at least one entry."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    nonempty: bool = False
+
+    def __str__(self) -> str:
+        lo, hi = _num(self.lo), _num(self.hi)
+        if self.lo is not None and self.hi is not None:
+            return f"in {'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open else ']'}"
+        if self.lo is not None:
+            return f"{'>' if self.lo_open else '>='} {lo}"
+        if self.hi is not None:
+            return f"{'<' if self.hi_open else '<='} {hi}"
+        return ""
+
+
+def _num(x) -> str:
+    if x is None:
+        return ""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:g}"
+
+
+_BOUND = re.compile(r"^\s*(?:(>=|>|<=|<)\s*(\S+)|([\[(])\s*(\S+?)\s*,\s*(\S+?)\s*([\])])|finite)\s*(nonempty)?\s*$")
+
+
+def bound(text: str) -> Bound:
+    """A Bound from its text: ``"> 0"``, ``">= 1"``, ``"<= 0"``, ``"(0, 1]"``, ``"[0, 1]"`` or
+    ``"finite"``, optionally followed by ``nonempty`` (a list key)."""
+    m = _BOUND.match(text)
+    if not m:
+        raise ValueError(f"not a bound: {text!r}")
+    op, x, lb, lo, hi, rb, nonempty = m.groups()
+    ne = nonempty is not None
+    if op in (">", ">="):
+        return Bound(lo=float(x), lo_open=op == ">", nonempty=ne)
+    if op in ("<", "<="):
+        return Bound(hi=float(x), hi_open=op == "<", nonempty=ne)
+    if lb:
+        return Bound(float(lo), float(hi), lb == "(", rb == ")", ne)
+    return Bound(nonempty=ne)
+
+
+def check_bound(where: str, value, b: Bound) -> None:
+    """A ConfigError naming `where` (the key) unless `value` lies within `b`: a number (int or
+    float, finite), each entry of a list, each number of a table; None and strings pass (None is
+    "chosen by the run")."""
+    if value is None or isinstance(value, (str, bool)):
+        return
+    if isinstance(value, (list, tuple)):
+        if b.nonempty and not value:
+            raise ConfigError(f"{where}: expected at least one entry, got []")
+        for i, v in enumerate(value):
+            check_bound(f"{where}[{i}]", v, b)
+        return
+    if isinstance(value, dict):
+        for k, v in value.items():
+            check_bound(f"{where}.{k}", v, b)
+        return
+    if not isinstance(value, (int, float)):
+        return
+    kind = "an integer" if isinstance(value, int) else "a finite number"
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where}: expected {kind}{' ' + str(b) if str(b) else ''}, got {value!r}")
+    lo_bad = b.lo is not None and (value <= b.lo if b.lo_open else value < b.lo)
+    hi_bad = b.hi is not None and (value >= b.hi if b.hi_open else value > b.hi)
+    if lo_bad or hi_bad:
+        raise ConfigError(f"{where}: expected {kind} {b}, got {value!r}")
 
 
 def _is_union(tp) -> bool:

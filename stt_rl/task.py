@@ -45,6 +45,7 @@ from stt_rl import config as config_mod
 from stt_rl import plan, reward, sac, stl, tubes
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
+from stt_rl.sac.trainer import default_gamma
 from stt_rl.stl import SpecError
 from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
@@ -100,8 +101,18 @@ def load_config(path, overrides=()) -> Config:
 
 
 def validate(cfg: Config) -> None:
-    """The rules that span settings, each a ConfigError naming the keys. `cfg`: the run config."""
+    """Every key's range (``config.check``; the tube's synthesis keys by
+    ``tubes.SynthesisSettings``) and the rules that span settings, each a ConfigError naming the
+    keys. `cfg`: the run config (None values are left to ``resolve``, which validates again)."""
+    config_mod.check(cfg)
     s, t, a, r = cfg.spec, cfg.tube, cfg.aids, cfg.reward
+    if cfg.env.backend not in envs.BACKENDS:
+        raise ConfigError(f"env.backend = {cfg.env.backend!r}; choose one of {', '.join(envs.BACKENDS)}")
+    if cfg.run.seed + cfg.sac.num_seeds - 1 > 2**32 - 1:
+        raise ConfigError(f"run.seed + sac.num_seeds - 1 must be < 2**32 (a seed is 32 bits), got "
+                          f"{cfg.run.seed} + {cfg.sac.num_seeds} - 1")
+    if t.shape is None or t.shape in ("rect", "ball"):
+        _check_synthesis_keys(cfg)
     if r.kind not in reward.REWARDS:
         raise ConfigError(f"reward.kind = {r.kind!r}; choose one of {', '.join(reward.KINDS)}")
     if s.formula and s.path:
@@ -158,6 +169,17 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"sac.num_devices={d} must divide sac.num_envs={n} and sac.batch_size={b}")
     if n > 0 and cfg.sac.buffer_size // n < 2:
         raise ConfigError(f"sac.buffer_size={cfg.sac.buffer_size} holds fewer than 2 steps of sac.num_envs={n}")
+
+
+def _check_synthesis_keys(cfg: Config) -> None:
+    """The [tube] synthesis keys (over the spec file's [tube] table) as ``tubes.SynthesisSettings``
+    checks them, before anything is synthesized."""
+    kw = {k: v for k, v in _spec_file_tube(cfg).items() if k != "dt"}
+    kw.update({k: getattr(cfg.tube, k) for k in SYNTHESIS_KEYS if getattr(cfg.tube, k) is not None})
+    try:
+        tubes.SynthesisSettings.from_mapping(kw)
+    except tubes.TubeSettingsError as e:
+        raise ConfigError(f"tube.{e.key}: {e.message}") from None
 
 
 # --------------------------------------------------------------------------- spec and tube
@@ -379,7 +401,6 @@ def _state_scale(cfg: Config, state_names) -> np.ndarray:
 # --------------------------------------------------------------------------- defaults
 
 
-GAMMA_HORIZON_S = 3.0  # the default discount looks about this far ahead
 
 
 def _ranges(spec, tube, names, dt: float, K: int):
@@ -421,7 +442,7 @@ def resolve(cfg: Config, spec, tube, env_cfg) -> Config:
                    reference_input=pick(a.reference_input, has_ref and features),
                    episode_length=pick(a.episode_length,
                                        min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
-    gamma = pick(sc.gamma, float(np.clip(1.0 - dt * a.action_repeat / GAMMA_HORIZON_S, 0.9, 0.999)))
+    gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
     lo, hi, informed = _ranges(spec, tube, names, dt, K)
     half = np.maximum(0.5 * (hi - lo), np.where(informed, 1e-3, 1.0))
     sc = dc.replace(sc, gamma=gamma,

@@ -96,9 +96,11 @@ def test_subkey_of_non_table_is_an_error():
 
 
 def test_quickstart_config_loads():
-    cfg = C.load("experiments/quickstart.toml")
-    assert cfg.spec.formula and cfg.run.total_steps > 0 and cfg.tube.shape == "ball"
-    assert cfg.tube.width_weight == 1.0 and cfg.tube.target_width == 1.5
+    cfg = C.load("experiments/quickstart.toml")  # minimal: the rest is chosen by the run
+    assert cfg.spec.formula and cfg.tube.shape == "ball" and cfg.tube.plan
+    assert cfg.run.total_steps > 0 and cfg.tube.width_weight is None and cfg.sac.gamma is None
+    fixed = C.load("tests/data/quickstart_fixed.toml")  # every setting explicit
+    assert fixed.run.total_steps > 0 and fixed.tube.width_weight == 1.0 and fixed.tube.target_width == 1.5
 
 
 @pytest.mark.parametrize("old, new", sorted(C.MOVED.items()))
@@ -165,3 +167,22 @@ def test_every_committed_config_loads():
     assert len(paths) >= 17
     for p in paths:
         C.load(p)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("sac.learning_rate=-1e-3", "sac.learning_rate"), ("sac.gamma=1.5", "sac.gamma"),
+    ("sac.num_envs=0", "sac.num_envs"), ("sac.hidden_sizes=[]", "sac.hidden_sizes"),
+    ("sac.hidden_sizes=[64, 0]", r"sac.hidden_sizes\[1\]"), ("aids.tube_starts=1.5", "aids.tube_starts"),
+    ("reward.gains=[1.0, -2.0]", r"reward.gains\[1\]"), ("run.seed=-1", "run.seed"),
+    ("tube.input_fraction=0", "tube.input_fraction"), ("sac.tau=nan", "sac.tau"),
+    ("env.dt=0", "env.dt"), ("run.total_steps=0", "run.total_steps"),
+])
+def test_out_of_range_values_name_their_key(override, key):
+    with pytest.raises(C.ConfigError, match=f"^{key}: expected"):
+        C.load(None, [override])
+
+
+def test_bounds_of_a_config_hold_for_its_defaults():
+    C.check(C.load(None))  # the defaults are within every bound
+    with pytest.raises(ValueError, match="not a bound"):
+        C.bound("between 0 and 1")

@@ -50,7 +50,7 @@ TINY = ["sac.num_envs=16", "sac.batch_size=32", "sac.updates_per_step=1", "sac.h
 PLANNED_TUBE = ROOT / "tests" / "data" / "planned_quickstart_tube.json"
 RUNS = {
     "quickstart": (EXP / "quickstart.toml", [f"tube.path={PLANNED_TUBE}", "aids.tube_features=true",
-                                             "aids.reference_input=true"]),
+                                             "aids.reference_input=true", "aids.tube_lookahead=[0.3]"]),
     "spacecraft": (EXP / "spacecraft.toml", ["aids.tube_lookahead=[0.5]", "sac.layer_norm=true",
                                              "aids.action_repeat=2"]),
 }
@@ -114,6 +114,12 @@ def run(request, shared_dir):
     return _load(shared_dir, request.param)
 
 
+@pytest.fixture(scope="session")
+def quickstart(shared_dir):
+    """`run` of the quick start alone, for what one run shows."""
+    return _load(shared_dir, "quickstart")
+
+
 def _half(input_set: dict):
     if input_set["kind"] == "box":
         return 0.5 * (np.asarray(input_set["high"]) - np.asarray(input_set["low"]))
@@ -160,14 +166,14 @@ def test_observation_is_the_env_stacks(run):
     assert names == ["state", "time"] + (["tube_features"] if cfg.aids.tube_features else [])
 
 
-def test_an_unknown_observation_part_is_an_error(run):
+def test_an_unknown_observation_part_is_an_error(quickstart):
     class Extra(Wrapper):  # appends one entry that no export could rebuild
         @property
         def observation_size(self):
             return self.env.observation_size + 1
 
     with pytest.raises(ValueError, match="Extra appends 1 entries .*OBSERVATION_PARTS"):
-        aids.observation_parts(Extra(run[3].env))
+        aids.observation_parts(Extra(quickstart[3].env))
 
 
 # --------------------------------------------------------------------------- agreement with the actor
@@ -297,7 +303,7 @@ def test_the_export_directory(run):
         look = list(cfg.aids.tube_lookahead)
         assert part["name"] == "tube_features" and part["lookahead"] == look
         ref = bool(cfg.aids.reference_input)
-        assert part["reference_input"] is ref and look == ([] if ref else [0.5])
+        assert part["reference_input"] is ref and look == ([0.3] if ref else [0.5])
         assert part["size"] == (2 + len(look)) * len(task.tube.variables) + (env.action_size if ref else 0)
     src = meta["source"]
     ck_meta = ckpt.Checkpointer(run_dir / "checkpoints")
@@ -330,8 +336,8 @@ def test_the_export_directory(run):
     assert not [p for p in os.listdir(out) if "buffer" in p or "critic" in p]
 
 
-def test_export_cli_errors_and_a_second_export(run, tmp_path, capsys):
-    run_dir, out, *_ = run
+def test_export_cli_errors_and_a_second_export(quickstart, tmp_path, capsys):
+    run_dir, out, *_ = quickstart
     assert export_mod.main([str(tmp_path), "-o", str(tmp_path / "e")]) == 2
     assert "not a run directory" in capsys.readouterr().err
     (tmp_path / "busy").mkdir()
@@ -347,7 +353,7 @@ def test_export_cli_errors_and_a_second_export(run, tmp_path, capsys):
         assert cli.main(["export", str(run_dir), "-o", str(tmp_path / "e"), "--checkpoint", "last",
                          "--check-samples", "64"]) == 0
     assert "agrees with the actor on 64 random (x, t)" in capsys.readouterr().out
-    x, t = export_mod.sample_points(run[3], jax.random.PRNGKey(5), 32)
+    x, t = export_mod.sample_points(quickstart[3], jax.random.PRNGKey(5), 32)
     np.testing.assert_array_equal(np.asarray(stt_rl.load_policy(tmp_path / "e")(x, t)),
                                   np.asarray(stt_rl.load_policy(out)(x, t)))  # one checkpoint: best = last
 
@@ -373,8 +379,8 @@ def test_onnx_export_agrees_with_the_actor(run, tmp_path):
 
 
 @pytest.mark.skipif(_ONNX, reason="the [onnx] extra is installed")
-def test_onnx_without_the_extra_is_a_clear_error(run, tmp_path, capsys):
-    assert export_mod.main([str(run[0]), "-o", str(tmp_path / "o"), "--onnx"]) == 2
+def test_onnx_without_the_extra_is_a_clear_error(quickstart, tmp_path, capsys):
+    assert export_mod.main([str(quickstart[0]), "-o", str(tmp_path / "o"), "--onnx"]) == 2
     assert "pip install 'stt-rl[onnx]'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 

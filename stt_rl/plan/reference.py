@@ -73,6 +73,10 @@ class PlanSettings:
     accept_share: float = 0.5
     """Tracking the warm start is enough when it keeps this share of the warm start's own
     robustness (the MILP centre's, dynamics ignored)."""
+    running_pull: float = 0.1
+    """Weight of the mean squared distance to the warm start along the window (MPPI) and the
+    horizon (the polish), in the same units as ``pull``: among plans of equal robustness the one
+    closest to the MILP's calm path."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
@@ -155,7 +159,10 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                               known=known, big=1e3 * rs)
         k = jnp.minimum(known, T)
         pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
-        return rho / rs - st.pull * pull - st.effort * effort(Z)
+        steps = jnp.arange(T + 1)
+        inside = ((steps > known - H) & (steps <= known)).astype(jnp.float32)
+        near = jnp.sum(inside[:, None] * pull_w * (X[:T + 1] - g) ** 2) / (H * rs ** 2)
+        return rho / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
 
     def objective(X, Z, tau, w):
         """w = (tracking weight, robustness weight): one compiled iLQR serves both stages."""
@@ -164,8 +171,10 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
         # loses the input.
         sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
-        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(d * d) - st.effort * effort(Z)
-                - w[1] * 0.1 * sat)
+        # Polish: a small pull to the warm start over the whole horizon keeps the plan calm.
+        near = jnp.mean(jnp.sum(d * d, -1))
+        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(d * d) - w[1] * st.running_pull * near
+                - st.effort * effort(Z) - w[1] * 0.1 * sat)
 
     its = max(st.refine_iterations, st.track_iterations, 1)
     Q = st.lqr_q * jnp.diag(1.0 / s ** 2)

@@ -46,6 +46,15 @@ from .features import make_features
 from .networks import Actor, TwinCritic, squashed_sample
 from .update import METRICS, Batch, Learner, SACParams, sac_update
 
+GAMMA_HORIZON_S = 3.0
+"""The default discount looks about this far ahead: gamma = 1 - (transition's dt) / 3 s."""
+
+
+def default_gamma(step_dt: float) -> float:
+    """The discount when ``sac.gamma`` is left out: 1 - step_dt / GAMMA_HORIZON_S, clipped to
+    [0.9, 0.999]; `step_dt` is one transition's time (dt times the action repeat)."""
+    return float(np.clip(1.0 - float(step_dt) / GAMMA_HORIZON_S, 0.9, 0.999))
+
 AXIS = "data"
 
 
@@ -171,7 +180,8 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         return tx
 
     actor_tx, critic_tx, alpha_tx = make_opt(), make_opt(), optax.adam(cfg.learning_rate)
-    learner = Learner(actor, critic, actor_tx, critic_tx, alpha_tx, cfg.gamma, cfg.tau, target_entropy)
+    gamma = default_gamma(float(env.dt) * k_rep) if cfg.gamma is None else float(cfg.gamma)
+    learner = Learner(actor, critic, actor_tx, critic_tx, alpha_tx, gamma, cfg.tau, target_entropy)
 
     env_reset = jax.vmap(env.reset)
     env_step = jax.vmap(env.step)
