@@ -184,12 +184,16 @@ class EpisodeLength(Wrapper):
 
 
 class NonFiniteGuard(Wrapper):
-    """A NaN/inf observation or reward terminates the episode and is counted.
+    """A NaN/inf observation terminates the episode and is counted.
 
     The offending step is undone: its pipeline state and observation are replaced by the last finite
-    ones (so `AutoReset` above, or the user, resets from a finite state), its reward by
-    `nonfinite_reward`, done = 1, truncation = 0, and metrics["nonfinite"] (NaN/inf terminations
-    since `reset`) grows by one.
+    ones (so `AutoReset` above, or the user, resets from a finite state), done = 1, truncation = 0,
+    and metrics["nonfinite"] (NaN/inf terminations since `reset`) grows by one. Its reward is
+    ``nonfinite_reward - |r_last| * steps_left``: r_last is the reward of the step that reached the
+    last finite state, steps_left the steps of the episode (``num_steps``) still to go. So the
+    blow-up is never worth more than the rest of the episode spent at the last finite state's reward
+    (when that reward is negative, outside a tube), nor less costly than losing it (when it is
+    positive, inside a tube): a policy cannot escape a negative reward by making the dynamics diverge.
     """
 
     def __init__(self, env: Env, nonfinite_reward: float = 0.0):
@@ -221,10 +225,13 @@ class NonFiniteGuard(Wrapper):
             info["truncation"] = jnp.where(bad, 0.0, info["truncation"]).astype(info["truncation"].dtype)
         metrics = dict(new.metrics)
         metrics["nonfinite"] = state.metrics["nonfinite"] + bad.astype(new.reward.dtype)
+        left = jnp.maximum(int(self.env.num_steps) - state.info["step"], 1).astype(new.reward.dtype)
+        last = jnp.nan_to_num(state.reward.astype(new.reward.dtype), nan=0.0, posinf=0.0, neginf=0.0)
+        worst = jnp.asarray(self.nonfinite_reward, new.reward.dtype) - jnp.abs(last) * left
         return new.replace(
             pipeline_state=select(bad, state.pipeline_state, new.pipeline_state),
             obs=select(bad, state.obs, new.obs),
-            reward=jnp.where(bad, jnp.asarray(self.nonfinite_reward, new.reward.dtype), new.reward),
+            reward=jnp.where(bad, worst, new.reward),
             done=jnp.where(bad, jnp.ones_like(new.done), new.done),
             metrics=metrics, info=info)
 

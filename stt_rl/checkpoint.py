@@ -5,18 +5,41 @@ are kept plus the best by evaluation satisfaction, then robustness.
     mgr = Checkpointer(run_dir / "checkpoints", keep=3)
     mgr.save(step, state, meta={"eval_satisfaction": 1.0, ...})
     state, step = mgr.restore(trainer, which="last")   # or "best", or a step number
+
+Recovery: a checkpoint that cannot be read (a corrupt file, a missing part, an unreadable meta)
+is skipped by "last" and "best" with a one-line warning, for the newest (or next best) intact
+one; a step asked for by number is not replaced. ``discard_partial`` removes what a process killed
+mid-save left (orbax's temporary directories), and the train CLI's resume calls it.
 """
 from __future__ import annotations
 
 import math
 import os
+import shutil
+import sys
 from typing import Any
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-__all__ = ["Checkpointer", "score"]
+from stt_rl.config_io import ConfigError
+
+__all__ = ["Checkpointer", "CheckpointError", "score", "TMP_MARK"]
+
+TMP_MARK = ".orbax-checkpoint-tmp"
+"""In the name of orbax's temporary directory of a save in progress (renamed when complete)."""
+
+
+class CheckpointError(ConfigError):
+    """No usable checkpoint: none intact, or a meta that disagrees with its data; the message
+    names the directory and what to do."""
+
+
+def _why(e: BaseException) -> str:
+    """The first line of an exception (tensorstore's messages run over many), with its type."""
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:200] if text else ''}"
 
 
 def _leaves(tree) -> tuple[dict, list, Any]:
@@ -44,13 +67,16 @@ class Checkpointer:
     BestN policy forgets the metrics of checkpoints written by an earlier process, and would then
     delete the best one at the first save after a resume."""
 
-    def __init__(self, directory, keep: int = 3):
+    def __init__(self, directory, keep: int = 3, create: bool = True):
+        """The checkpoints in `directory` (made when `create`), keeping the last `keep` and the best."""
         self.directory = os.path.abspath(os.fspath(directory))
         self.keep = max(int(keep), 1)
         options = ocp.CheckpointManagerOptions(
             enable_async_checkpointing=False,  # a save is on disk when save() returns
-            create=True,
-            cleanup_tmp_directories=True,  # a run killed mid-save leaves a tmp dir: drop it
+            create=create,
+            # A run killed mid-save leaves a tmp dir; only the writer may drop it (a reader, such
+            # as an evaluation during training, would delete a save in progress).
+            cleanup_tmp_directories=create,
         )
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
@@ -87,36 +113,80 @@ class Checkpointer:
         """The newest step on disk, or None."""
         return self.manager.latest_step()
 
+    def partial(self) -> list[str]:
+        """Names of the half-written checkpoints in the directory (a save killed midway)."""
+        if not os.path.isdir(self.directory):
+            return []
+        return sorted(n for n in os.listdir(self.directory) if TMP_MARK in n)
+
+    def discard_partial(self) -> list[str]:
+        """Remove the half-written checkpoints (``partial``), returning their names: only the
+        process that owns the run may, since another may be writing one."""
+        names = self.partial()
+        for n in names:
+            shutil.rmtree(os.path.join(self.directory, n), ignore_errors=True)
+        if names:
+            self.manager.reload()
+        return names
+
     def best_step(self):
-        """The step with the highest score (satisfaction, then robustness); ties: the latest."""
-        best, best_score = None, -math.inf
+        """The step with the highest score (satisfaction, then robustness); ties: the latest. A
+        step whose meta cannot be read scores lowest."""
+        return next(iter(self._by_score()), None)
+
+    def _by_score(self) -> list[int]:
+        scored = []
         for s in sorted(self.steps()):
-            sc = self.meta(s).get("score")
-            sc = -math.inf if sc is None else float(sc)
-            if best is None or sc >= best_score:
-                best, best_score = s, sc
-        return best
+            try:
+                sc = self.meta(s).get("score")
+            except CheckpointError:
+                sc = None
+            scored.append((-math.inf if sc is None else float(sc), s))
+        return [s for _, s in sorted(scored, reverse=True)]
 
     def meta(self, step: int) -> dict:
-        """The meta dict saved with checkpoint `step`."""
-        r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
-        return dict(r["meta"])
+        """The meta dict saved with checkpoint `step` (a CheckpointError if it cannot be read)."""
+        try:
+            r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+            meta = r["meta"]
+        except Exception as e:  # any failure to read is a broken checkpoint, whatever raised it
+            raise CheckpointError(f"checkpoint {step} in {self.directory}: unreadable meta ({_why(e)})") from None
+        if not isinstance(meta, dict):
+            raise CheckpointError(f"checkpoint {step} in {self.directory}: its meta is not a JSON object")
+        return dict(meta)
 
     def restore(self, trainer, which: Any = "last", key=None):
-        """(TrainState on the trainer's shardings, step) from "last", "best" or a step number."""
+        """(TrainState on the trainer's shardings, step) from "last", "best" or a step number.
+        "last" and "best" skip a checkpoint that cannot be read, with a warning, for the next
+        newest (or next best) one; a CheckpointError when none can be read."""
         if which in ("last", "latest"):
-            step = self.latest_step()
+            order = sorted(self.steps(), reverse=True)
         elif which == "best":
-            step = self.best_step()
+            order = self._by_score()
         else:
-            step = int(which)
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+            order = [int(which)]
+            if order[0] not in self.steps():
+                raise CheckpointError(f"no checkpoint {order[0]} in {self.directory}")
+        if not order:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
         abstract = jax.eval_shape(trainer.init, jax.random.PRNGKey(0) if key is None else key)
         target = jax.tree.map(
             lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s),
             abstract, trainer.state_shardings,
         )
+        failed = []
+        for step in order:
+            try:
+                return self._restore(step, target), int(step)
+            except Exception as e:  # a corrupt or partial checkpoint: tensorstore, orbax, json errors
+                failed.append(f"{step} ({_why(e)})")
+                if len(order) > 1 and step != order[-1]:
+                    print(f"warning: checkpoint {step} in {self.directory} cannot be read ({_why(e)}); "
+                          f"trying checkpoint {order[order.index(step) + 1]}", file=sys.stderr)
+        raise CheckpointError(f"no intact checkpoint in {self.directory}: "
+                              f"{'; '.join(failed)}")
+
+    def _restore(self, step: int, target):
         stored, leaves, treedef = _leaves(target)
         r = self.manager.restore(
             int(step),
@@ -127,7 +197,7 @@ class Checkpointer:
             else jax.device_put(np.zeros(x.shape, x.dtype), x.sharding)
             for i, x in enumerate(leaves)
         ]
-        return jax.tree.unflatten(treedef, restored), int(step)
+        return jax.tree.unflatten(treedef, restored)
 
     def close(self):
         """Release orbax's manager."""

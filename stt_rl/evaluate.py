@@ -26,6 +26,14 @@ from stt_rl.evaluator import input_ratio, make_evaluator, rollout, summarize, tu
 __all__ = ["evaluate_run", "main", "make_evaluator", "rollout", "tube_inside", "input_ratio", "summarize"]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (``PROG: error: ...; see PROG --help``) with
+    exit code 2, as every user error of the CLIs."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def _markdown(summary: dict, title: str) -> str:
     """A markdown table of the scalars of `summary`, under the heading `title`."""
     lines = [f"# {title}", "", "| measure | value |", "|---|---|"]
@@ -36,20 +44,48 @@ def _markdown(summary: dict, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _checkpoint_step(mgr, which: str):
+def checkpoint_choice(which) -> str | int:
+    """`which` of ``--checkpoint``: "best", "last" (or "latest"), or an env-step count (an
+    integer >= 0, returned as int); a ConfigError naming the option otherwise."""
+    text = str(which).strip()
+    if text in ("best", "last", "latest"):
+        return text
+    try:
+        want = int(text)
+    except ValueError:
+        raise ConfigError(f"--checkpoint {which}: expected best, last or the env-step count of a "
+                          "checkpoint (an integer, as in metrics.csv's env_steps)") from None
+    if want < 0:
+        raise ConfigError(f"--checkpoint {which}: an env-step count is >= 0")
+    return want
+
+
+def _checkpoint_step(mgr, which):
     """"best", "last", or the env-step count of a checkpoint -> what ``Checkpointer.restore``
     takes (the chunk its step is numbered by)."""
-    if which in ("best", "last", "latest"):
-        return which
-    try:
-        want = int(which)
-    except ValueError:
-        raise ConfigError(f"--checkpoint {which}: expected best, last or an env-step count") from None
+    want = checkpoint_choice(which)
+    if isinstance(want, str):
+        return want
     have = {int(mgr.meta(s).get("env_steps", -1)): s for s in mgr.steps()}
     if want not in have:
         raise ConfigError(f"--checkpoint {which}: no checkpoint at {want} env steps; there are "
                           f"{', '.join(str(k) for k in sorted(have)) or 'none'}")
     return have[want]
+
+
+def _check_output(option: str, path: str) -> None:
+    """A ConfigError naming `option` unless a file can be written at `path` (nothing is left
+    behind: an existing file is opened for appending, a new one removed again)."""
+    if os.path.isdir(path):
+        raise ConfigError(f"{option} {path}: is a directory; expected a file name (.npz)")
+    existed = os.path.exists(path)
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{option} {path}: cannot write there: {e.strerror or e}") from None
+    if not existed:
+        os.remove(path)
 
 
 def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None = None,
@@ -59,14 +95,19 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
     `seed` (default run.seed): writes eval.json, eval.md, figures (`figures`) and the npz (`out`,
     default RUN_DIR/eval.npz); returns the summary."""
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
-    task = task_mod.build_task(cfg, run_dir=run_dir)
-    cfg = task.config  # every default chosen (task.resolve)
-    trainer = task_mod.build_trainer(cfg, task.train_env)  # the trained state's env pytree
-    mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
+    if out is not None:
+        _check_output("--out", out)
+    # The checkpoint is found before the run is rebuilt: a run without one fails at once.
+    mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints, create=False)
     try:
-        if mgr.latest_step() is None:
-            raise ConfigError(f"{run_dir}: no checkpoint to evaluate (checkpoints/ is empty)")
-        state, step = mgr.restore(trainer, which=_checkpoint_step(mgr, str(checkpoint)))
+        if not mgr.steps():
+            raise ConfigError(f"{run_dir}: no checkpoint to evaluate (checkpoints/ holds none); "
+                              f"train it first, or --resume {run_dir}")
+        which = _checkpoint_step(mgr, checkpoint)
+        task = task_mod.build_task(cfg, run_dir=run_dir)
+        cfg = task.config  # every default chosen (task.resolve)
+        trainer = task_mod.build_trainer(cfg, task.train_env)  # the trained state's env pytree
+        state, step = mgr.restore(trainer, which=which)
         step_meta = mgr.meta(step)
     finally:
         mgr.close()
@@ -110,11 +151,12 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
 
 def main(argv=None) -> int:
     """The evaluate CLI on `argv` (default sys.argv[1:]); exit code 0, or 2 on a user error."""
-    p = argparse.ArgumentParser(prog="python -m stt_rl.evaluate", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m stt_rl.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir")
     p.add_argument("--episodes", type=int, default=None, help="rollouts (default: run.final_eval_episodes)")
     p.add_argument("--out", default=None, help="trajectories .npz (default: RUN_DIR/eval.npz)")
-    p.add_argument("--checkpoint", default="best", help="best, last, or the env-step count of a checkpoint")
+    p.add_argument("--checkpoint", default="best",
+                   help="best, last, or the env-step count of a checkpoint (metrics.csv's env_steps)")
     p.add_argument("--seed", type=int, default=None, help="rng seed of the initial states")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--compile-cache", metavar="DIR", default=None,
@@ -123,8 +165,16 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.episodes is not None and a.episodes < 1:
         p.error(f"--episodes must be >= 1, got {a.episodes}")
+    if a.seed is not None and not 0 <= a.seed < 2**32:
+        p.error(f"--seed must be in [0, 2**32), got {a.seed}")
+    try:
+        checkpoint_choice(a.checkpoint)
+    except ConfigError as e:
+        p.error(str(e))
     if not os.path.isfile(os.path.join(a.run_dir, "config.toml")):
-        print(f"error: {a.run_dir} is not a run directory (no config.toml)", file=sys.stderr)
+        why = "no such directory" if not os.path.exists(a.run_dir) else (
+            "not a directory" if not os.path.isdir(a.run_dir) else "no config.toml")
+        print(f"config error: RUN_DIR {a.run_dir}: not a run directory ({why})", file=sys.stderr)
         return 2
     try:
         cfg = task_mod.load_config(os.path.join(a.run_dir, "config.toml"))

@@ -3,7 +3,8 @@
 N rollouts of the policy mean from random initial states (the env draws them from the spec's
 initial set), over the full horizon, without auto-reset, as one jitted ``lax.scan``. For each: the
 robustness of the *spec* on the states (``stt_rl.stl.robustness``; the tube never judges), whether
-it is satisfied (robustness > 0), the fraction of samples inside the tube, and the peak input
+it is satisfied (robustness > 0, and no non-finite state: an episode the env's NaN guard had to
+repair is counted in ``nonfinite_episodes`` and never satisfied), the fraction of samples inside the tube, and the peak input
 against its limit (box: max_i |u_i - mid_i| / half_i; ball: ||u||_2 / radius; <= 1 keeps the limit).
 ``stt_rl.evaluate`` runs it on a run directory; ``stt_rl.task.build_evaluator`` builds it for a run.
 """
@@ -35,7 +36,9 @@ def state_size(env) -> int:
 
 def rollout(env, policy: Callable, params, keys, steps: int, action_repeat: int = 1):
     """Deterministic rollouts of `policy(params, obs)` on `env`, one per key of `keys`, for
-    `steps` steps: dict of states [N, T+1, n], actions, inputs (physical) and rewards, episode-major.
+    `steps` steps: dict of states [N, T+1, n], actions, inputs (physical) and rewards, episode-major,
+    and, where `env` has the NaN guard (``envs.wrappers.NonFiniteGuard``), nonfinite [N]: how
+    often it undid a non-finite state (the states recorded are its repaired ones).
 
     With ``action_repeat`` = k the policy acts at steps 0, k, 2k, ... and its action is held in
     between (a controller of period k dt); the states are still recorded every step.
@@ -55,10 +58,13 @@ def rollout(env, policy: Callable, params, keys, steps: int, action_repeat: int 
         return (s, a), (s.obs[..., :n], a, s.info["u"], s.reward)
 
     held0 = jnp.zeros((keys.shape[0], int(env.action_size)), jnp.float32)
-    _, (x, a, u, r) = jax.lax.scan(body, (s0, held0), jnp.arange(steps))
+    (last, _), (x, a, u, r) = jax.lax.scan(body, (s0, held0), jnp.arange(steps))
     states = jnp.concatenate([s0.obs[None, :, :n], x], axis=0)
     tr = lambda z: jnp.swapaxes(z, 0, 1)
-    return dict(states=tr(states), actions=tr(a), inputs=tr(u), rewards=tr(r))
+    out = dict(states=tr(states), actions=tr(a), inputs=tr(u), rewards=tr(r))
+    if "nonfinite" in last.metrics:
+        out["nonfinite"] = last.metrics["nonfinite"]
+    return out
 
 
 def tube_inside(tube, states, times, state_names):
@@ -106,11 +112,16 @@ def make_evaluator(env, policy: Callable, spec, tube=None, *, episodes: int = 10
         tr = rollout(env, policy, params, keys, steps, action_repeat)
         signal = tr["states"][..., idx]
         rob = stl.robustness(spec.formula, signal, dt, variables=spec_vars, until=until, jit=False)
+        # An episode is finite only if the NaN guard never had to repair it: the monitor judged
+        # the repaired states, so such an episode never counts as satisfied.
+        finite = jnp.all(jnp.isfinite(tr["states"]), axis=(-2, -1))
+        if "nonfinite" in tr:
+            finite = finite & (tr.pop("nonfinite") == 0)
         out = dict(
             robustness=rob,
-            satisfied=rob > 0,
+            satisfied=(rob > 0) & finite,
             input_ratio=input_ratio(input_set, tr["inputs"]),
-            finite=jnp.all(jnp.isfinite(tr["states"]), axis=(-2, -1)),
+            finite=finite,
             episode_return=jnp.sum(tr["rewards"], axis=-1),
         )
         if tube is not None:

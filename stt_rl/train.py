@@ -18,11 +18,11 @@ as those of an uninterrupted run (up to the wall-clock columns).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -35,18 +35,22 @@ from stt_rl import checkpoint as ckpt
 from stt_rl import config as config_mod
 from stt_rl import plot
 from stt_rl import task as task_mod
-from stt_rl.evaluate import evaluate_run
+from stt_rl.evaluate import OneLineParser, evaluate_run
 from stt_rl.evaluator import summarize
 
-__all__ = ["train", "main", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS"]
+__all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS"]
 
 METRIC_COLUMNS = (
     "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min",
     "eval_tube_fraction", "eval_input_ratio_max", "critic_loss", "actor_loss", "alpha_loss",
     "alpha", "q_mean", "entropy", "reward_mean", "episode_return", "episodes", "updates",
-    "steps_per_s", "updates_per_s",
+    "steps_per_s", "updates_per_s", "nonfinite", "eval_nonfinite",
 )
 WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")
+# The run ends with a DivergedError once the NaN guard has ended more than this share of its
+# training episodes (at least MIN_EPISODES of them) or of an evaluation's rollouts.
+DIVERGED_SHARE = 0.5
+MIN_EPISODES = 20
 # seeds.csv (sac.num_seeds > 1): one row per seed and evaluation
 SEED_COLUMNS = ("env_steps", "wall_time_s", "seed", "eval_satisfaction", "eval_robustness_mean",
                 "eval_robustness_min")
@@ -88,6 +92,16 @@ def _eta(seconds):
 # --------------------------------------------------------------------------- training
 
 
+def _guard_note(m: dict, row: dict) -> str:
+    """The progress line's warning when the NaN guard ended episodes in the chunk."""
+    notes = []
+    if m.get("nonfinite", 0.0) > 0:
+        notes.append(f"{m['nonfinite']:.0f} of {m['episodes']:.0f} training episodes")
+    if (row.get("eval_nonfinite") or 0) > 0:
+        notes.append(f"{row['eval_nonfinite']:.0f} evaluation rollouts")
+    return f" | warning: non-finite states ended {' and '.join(notes)}" if notes else ""
+
+
 def _eval_key(seed: int, env_steps: int):
     # From the step alone: the same evaluation whether the run was resumed or not.
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 0xE7A1), env_steps)
@@ -99,6 +113,72 @@ def _import_tensorboard():
     return SummaryWriter
 
 
+class DivergedError(config_mod.ConfigError):
+    """The dynamics blew up: the NaN guard ended most episodes (a too large env.dt, model
+    parameters that make the system singular)."""
+
+
+def _diverged(what: str, blown: float, total: float, env_steps: int) -> DivergedError:
+    return DivergedError(
+        f"the dynamics blew up: non-finite states ended {blown:.0f} of {total:.0f} {what} by "
+        f"{env_steps:,} env steps (the NaN guard); check env.dt and the model parameters "
+        f"(env.overrides)")
+
+
+def check_out_dir(run_dir: str, key: str = "run.out_dir") -> None:
+    """A ConfigError naming `key` unless the run directory `run_dir` exists as a writable
+    directory or can be made: tried by writing a temporary file in it (or in its nearest existing
+    parent), removed at once, so a failed check leaves nothing behind."""
+    path = os.path.abspath(run_dir)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise config_mod.ConfigError(f"{key}: {run_dir} is a file, not a directory")
+    probe = path
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise config_mod.ConfigError(f"{key}: cannot create {run_dir}: {probe} is a file, not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".stt-rl-write-test-", dir=probe)
+    except OSError as e:
+        where = run_dir if probe == path else f"{run_dir} (in {probe})"
+        raise config_mod.ConfigError(f"{key}: cannot write to {where}: {e.strerror or e}") from None
+    os.close(fd)
+    os.remove(tmp)
+
+
+def _resume_state(mgr, trainer, run_dir: str, per_chunk: int):
+    """(state, chunk, meta) of the run's newest intact checkpoint, or (None, 0, {}) when there is
+    none (killed before its first: it starts over). What a killed save left half-written is
+    removed; checkpoints newer than the one restored (unreadable ones) are deleted, since the run
+    writes them again; a meta that disagrees with its checkpoint is refused."""
+    for name in mgr.discard_partial():
+        print(f"warning: removed a half-written checkpoint of the stopped run ({name})", file=sys.stderr)
+    if not mgr.steps():
+        print(f"{run_dir}: no complete checkpoint (the run stopped before its first): starting it "
+              "over", file=sys.stderr)
+        return None, 0, {}
+    state, step = mgr.restore(trainer, which="last")
+    for s in sorted(mgr.steps()):
+        if s > step:
+            mgr.manager.delete(s)
+            print(f"warning: deleted unreadable checkpoint {s}; the run writes it again",
+                  file=sys.stderr)
+    meta = mgr.meta(step)
+    where = f"--resume {run_dir}: checkpoint {step}"
+    try:
+        chunk, env_steps = int(meta["chunk"]), int(meta["env_steps"])
+    except (KeyError, TypeError, ValueError):
+        raise ckpt.CheckpointError(f"{where}: its meta lacks an integer chunk and env_steps "
+                                   f"({meta!r})") from None
+    held = int(np.asarray(jax.device_get(state.step)).reshape(-1)[0]) * per_chunk // trainer.chunk_iterations
+    if chunk != step or env_steps != chunk * per_chunk or held != env_steps:
+        raise ckpt.CheckpointError(
+            f"{where}: its meta (chunk {chunk}, env_steps {env_steps}) disagrees with the checkpoint "
+            f"(chunk {step}, {held} env steps in its state): the meta was edited, or the config "
+            f"changed; restore them, or start a new run.out_dir")
+    return state, chunk, meta
+
+
 def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None) -> dict:
     """Train the run of `cfg` (a Config) in `run_dir`: a fresh run (refused if the directory
     already holds one) or, with `resume`, the continuation of the run there from its last
@@ -107,12 +187,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     t_start = T_START if t_start is None else t_start
     if not resume:
         task_mod.fresh_run_dir(run_dir)
-    try:
-        os.makedirs(run_dir, exist_ok=True)
-    except OSError as e:
-        raise config_mod.ConfigError(f"run.out_dir: cannot create {run_dir}: {e.strerror}") from None
-    if not os.access(run_dir, os.W_OK):
-        raise config_mod.ConfigError(f"run.out_dir: {run_dir} is not writable")
+    check_out_dir(run_dir, "--resume" if resume else "run.out_dir")
     lead = jax.process_index() == 0  # multi-host: one process writes the files, all checkpoint
     # TensorBoard's import (~0.2-1.3 s) runs in a thread, under the tube synthesis and the XLA
     # compilations (which release the GIL); the writer is first needed after the first chunk.
@@ -126,6 +201,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     evaluate, _ = task_mod.build_evaluator(cfg, task, trainer)
+    os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
     if not resume and lead:
         with open(os.path.join(run_dir, "config.toml"), "w") as f:
             f.write(config_mod.dumps(cfg))
@@ -138,13 +214,10 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
 
     wall_offset = 0.0
+    state = None
     if resume:
-        if mgr.latest_step() is None:
-            mgr.close()
-            raise config_mod.ConfigError(f"--resume {run_dir}: no checkpoint to resume from")
-        state, step = mgr.restore(trainer, which="last")
-        meta = mgr.meta(step)
-        chunk = int(meta["chunk"])
+        state, chunk, meta = _resume_state(mgr, trainer, run_dir, per_chunk)
+    if state is not None:
         wall_offset = float(meta.get("wall_time_s") or 0.0)
         if lead:
             _truncate_metrics(metrics_path, chunk * per_chunk)
@@ -169,6 +242,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     wall = lambda: wall_offset + time.time() - t_start
     t_prev, upd_prev, chunk_start = time.time(), None, chunk
     reached = False
+    episodes_seen = blown_seen = 0.0
     while chunk < total_chunks:
         state, m = trainer.train_chunk(state)
         chunk += 1
@@ -193,6 +267,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             ev = {k: float(np.mean([s[k] for s in sums])) for k in
                   ("satisfaction", "robustness_mean", "robustness_min", "input_ratio_max")}
             ev["tube_fraction"] = float(np.mean([s.get("tube_fraction_mean", math.nan) for s in sums]))
+            row["eval_nonfinite"] = float(np.mean([s["nonfinite_episodes"] for s in sums]))
             sat_all = min(s["satisfaction"] for s in sums)
             row.update(eval_satisfaction=ev["satisfaction"], eval_robustness_mean=ev["robustness_mean"],
                        eval_robustness_min=ev["robustness_min"], eval_tube_fraction=ev["tube_fraction"],
@@ -220,6 +295,17 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 if v is not None and not (isinstance(v, float) and math.isnan(v)):
                     writer.add_scalar(k, v, env_steps)
             writer.flush()
+        episodes_seen += m["episodes"]
+        blown_seen += m.get("nonfinite", 0.0)
+        diverged = (_diverged("training episodes", blown_seen, episodes_seen, env_steps)
+                    if episodes_seen >= MIN_EPISODES and blown_seen > DIVERGED_SHARE * episodes_seen else
+                    _diverged("evaluation rollouts", row["eval_nonfinite"], cfg.run.eval_episodes, env_steps)
+                    if is_eval and row["eval_nonfinite"] > DIVERGED_SHARE * cfg.run.eval_episodes else None)
+        if diverged is not None:
+            for closing in (writer, mgr):
+                if closing is not None:
+                    closing.close()
+            raise diverged
         # The row goes first: a kill between the two leaves a row past the last checkpoint, which
         # --resume truncates; the other order could lose the checkpoint's own row.
         if is_eval:
@@ -235,7 +321,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             print(f"[{100 * done_frac:5.1f}%] {env_steps:>12,} / {total_chunks * per_chunk:,} steps | "
                   f"{row['steps_per_s']:8,.0f} steps/s | {row['updates_per_s']:7,.0f} upd/s | "
                   f"ETA {_eta(eta)} | sat {sat} | return {m['episode_return']:.3g} | "
-                  f"alpha {m['alpha']:.3g}", file=sys.stderr, flush=True)
+                  f"alpha {m['alpha']:.3g}" + _guard_note(m, row), file=sys.stderr, flush=True)
         if reached and cfg.run.stop_at_satisfaction:
             print(f"spec satisfied on every evaluation rollout at {env_steps:,} env steps, "
                   f"{row['wall_time_s']:.1f} s after the start", file=sys.stderr)
@@ -250,7 +336,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
 
 def main(argv=None) -> int:
     """The train CLI on `argv` (default sys.argv[1:]); exit code 0, or 2 on a user error."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m stt_rl.train",
         description="Train a time-aware SAC policy for an STL spec (see stt_rl/config.py for keys).",
     )

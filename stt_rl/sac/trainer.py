@@ -273,6 +273,9 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
 
         ep_ret = ts.episode_return + reward
         finished = done.astype(jnp.float32)
+        # episodes the env's NaN guard ended (envs.wrappers.NonFiniteGuard counts them since reset)
+        guard = nxt.metrics.get("nonfinite")
+        blown = finished * (guard > 0) if guard is not None else jnp.zeros_like(finished)
         reset_keys = _local_slice(jax.random.split(k_reset, N), N_l)
 
         def do_reset(s):
@@ -291,6 +294,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         stats = dict(
             reward=lax.pmean(jnp.mean(reward), AXIS),
             episodes=lax.psum(jnp.sum(finished), AXIS),
+            nonfinite=lax.psum(jnp.sum(blown), AXIS),
             return_sum=lax.psum(jnp.sum(finished * ep_ret), AXIS),
             updated=can_update.astype(jnp.float32),
             **um,
@@ -304,6 +308,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         out = {k: jnp.sum(st[k] * w) / nw for k in METRICS}
         out["reward_mean"] = jnp.mean(st["reward"])
         out["episodes"] = jnp.sum(st["episodes"])
+        out["nonfinite"] = jnp.sum(st["nonfinite"])  # of those, ended by non-finite states
         out["episode_return"] = jnp.sum(st["return_sum"]) / jnp.maximum(out["episodes"], 1.0)
         out["updates"] = ts.updates.astype(jnp.float32)
         return ts, out
