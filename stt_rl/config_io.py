@@ -15,7 +15,7 @@ import types
 import typing
 from typing import Any
 
-__all__ = ["ConfigError", "Bound", "bound", "check_bound", "coerce", "type_name", "build_section",
+__all__ = ["ConfigError", "Bound", "bound", "check_bound", "check_fields", "coerce", "type_name", "build_section",
            "parse_override", "read_toml", "toml_literal", "dumps_tables"]
 
 
@@ -96,6 +96,30 @@ def check_bound(where: str, value, b: Bound) -> None:
     hi_bad = b.hi is not None and (value >= b.hi if b.hi_open else value > b.hi)
     if lo_bad or hi_bad:
         raise ConfigError(f"{where}: expected {kind} {b}, got {value!r}")
+
+
+def check_fields(where: str, values: dict, cls, bounds: dict | None = None) -> None:
+    """A ConfigError naming ``where.key`` unless each value of `values` fits the field `key` of
+    the dataclass `cls` (another module's config, e.g. an env's): a number field takes a finite
+    number within ``bounds[key]`` (an int field an integer), a str field a string, a bool field a
+    bool. Keys `cls` lacks and fields of other types are left to `cls`'s own checks."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for k, v in values.items():
+        if k not in names or v is None:
+            continue
+        args = set(typing.get_args(hints[k])) or {hints[k]}
+        at = f"{where}.{k}"
+        if args & {int, float}:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{at}: expected a number, got {type(v).__name__} {v!r}")
+            if float not in args and not float(v).is_integer():
+                raise ConfigError(f"{at}: expected an integer, got {v!r}")
+            check_bound(at, float(v) if float in args else v, (bounds or {}).get(k, Bound()))
+        elif str in args and not isinstance(v, str):
+            raise ConfigError(f"{at}: expected a string, got {type(v).__name__} {v!r}")
+        elif bool in args and not isinstance(v, bool):
+            raise ConfigError(f"{at}: expected true or false, got {type(v).__name__} {v!r}")
 
 
 def _is_union(tp) -> bool:

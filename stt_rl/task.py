@@ -23,7 +23,6 @@ the baselines, the report and the benchmarks all build their runs here.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
@@ -31,7 +30,6 @@ import os
 import sys
 import time
 import tomllib
-import typing
 from typing import Any, NamedTuple
 
 import jax
@@ -175,37 +173,20 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"sac.buffer_size={cfg.sac.buffer_size} holds fewer than 2 steps of sac.num_envs={n}")
 
 
-# env.overrides of every env's config (envs.config.EnvConfig) with a range of their own; a model
-# parameter (a number field of the env's own config) must be a finite number.
+# Ranges of env.overrides fields that every env's config has (envs.config.EnvConfig); any other
+# number field (a model parameter) must be finite.
 _ENV_BOUNDS = {"dt": config_mod.bound("> 0"), "horizon": config_mod.bound("> 0"),
                "substeps": config_mod.bound(">= 1")}
 
 
 def _check_env_overrides(cfg: Config) -> None:
-    """env.overrides against the fields of the env's config (where env.name is registered now:
-    an env.factory's is checked when it is loaded): numbers where the field is a number, finite
-    and within _ENV_BOUNDS; strings where it is a string. Unknown keys are left to envs.config."""
+    """env.overrides against the fields of the env's config (``config_io.check_fields``), where
+    env.name is registered now (an env.factory's system is checked by envs.config once loaded)."""
     try:
         defaults = envs.registration(cfg.env.name).config()
     except ValueError:
         return  # env_config names the unknown env
-    fields = {f.name for f in dataclasses.fields(defaults)}
-    hints = typing.get_type_hints(type(defaults))
-    for k, v in cfg.env.overrides.items():
-        tp = hints.get(k) if k in fields else None
-        args = set(typing.get_args(tp)) or {tp}
-        where = f"env.overrides.{k}"
-        if args & {int, float} and v is not None:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{where}: expected a number, got {type(v).__name__} {v!r}")
-            if float not in args and not float(v).is_integer():
-                raise ConfigError(f"{where}: expected an integer, got {v!r}")
-            config_io.check_bound(where, float(v) if float in args else v,
-                                  _ENV_BOUNDS.get(k, config_mod.bound("finite")))
-        elif str in args and not isinstance(v, str):
-            raise ConfigError(f"{where}: expected a string, got {type(v).__name__} {v!r}")
-        elif bool in args and not isinstance(v, bool):
-            raise ConfigError(f"{where}: expected true or false, got {type(v).__name__} {v!r}")
+    config_io.check_fields("env.overrides", cfg.env.overrides, type(defaults), _ENV_BOUNDS)
 
 
 def _check_synthesis_keys(cfg: Config) -> None:
