@@ -14,12 +14,16 @@ sys.path.insert(0, ROOT)
 
 from benchmarks import run_all  # noqa: E402
 
+# Phases with a smoke test of their own (tests/test_spec_suite_quick.py): not run twice.
+OWN_TEST = ("spec_suite",)
+
 
 @pytest.fixture(scope="module")
 def suite(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
     # A subprocess: the benchmarks may set jax options that must not leak into other tests.
-    r = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--results-dir", str(out)],
+    r = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--results-dir", str(out),
+                        "--skip", ",".join(OWN_TEST)],
                        cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
     return out, json.loads((out / "suite_quick.json").read_text()), (out / "suite_quick.md").read_text()
@@ -28,7 +32,7 @@ def suite(tmp_path_factory):
 def test_suite_writes_outputs(suite):
     out, data, md = suite
     assert data["quick"] is True
-    assert [b["name"] for b in data["benchmarks"]] == list(run_all.BENCHMARKS)
+    assert [b["name"] for b in data["benchmarks"]] == [n for n in run_all.BENCHMARKS if n not in OWN_TEST]
     assert data["machine"]["versions"]["jax"]
     assert data["machine"]["device"]
     assert "| benchmark | status |" in md and "jax " in md and "device:" in md
@@ -37,6 +41,8 @@ def test_suite_writes_outputs(suite):
 
 @pytest.mark.parametrize("name", run_all.BENCHMARKS)
 def test_each_benchmark(suite, name):
+    if name in OWN_TEST:
+        pytest.skip(f"{name} has a smoke test of its own")
     out, data, md = suite
     rec = next(b for b in data["benchmarks"] if b["name"] == name)
     if rec["status"] == "missing":

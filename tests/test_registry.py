@@ -204,26 +204,19 @@ def test_load_factory_errors_name_what_is_wrong(tmp_path):
 
 # ------------------------------------------------------------------ through the CLIs ([env] factory)
 
-def _has_factory_key() -> bool:
-    from stt_rl import config as config_mod
-    return "factory" in {f.name for f in dataclasses.fields(config_mod.EnvConfig)}
-
-
-def test_own_system_trains_evaluates_resumes_and_renders(tmp_path):
-    """Through the CLIs, in-process. With the config key [env] factory the config brings the file;
-    until that key exists, the file is loaded here first (the registry is per process)."""
-    from stt_rl import evaluate, render, train
+def test_own_system_trains_evaluates_resumes_exports_and_renders(tmp_path):
+    """Through the CLIs, in-process: the config's [env] factory brings the file (a path relative
+    to the config), the tube is planned for its dynamics (the default), and the exported policy
+    runs from its folder alone."""
+    import stt_rl
+    from stt_rl import evaluate, export, render, train
 
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     _write(outside / "di_env.py", DOUBLE_INTEGRATOR.replace("{name}", "double_integrator"))
     run = tmp_path / "run"
     cfg = outside / "di.toml"
-    if _has_factory_key():
-        factory = 'factory = "di_env.py:ENV"'  # relative to the config file
-    else:
-        envs.load_factory(f"{outside / 'di_env.py'}:ENV")
-        factory = ""
+    factory = 'factory = "di_env.py:ENV"'  # relative to the config file
     cfg.write_text(textwrap.dedent(f"""
         [env]
         {factory}
@@ -255,3 +248,8 @@ def test_own_system_trains_evaluates_resumes_and_renders(tmp_path):
     assert train.main(["--resume", str(run), "--no-eval"]) == 0
     assert render.main([str(run), "--episodes", "2", "-o", str(tmp_path / "di.gif"), "--fps", "5"]) == 0
     assert os.path.getsize(tmp_path / "di.gif") > 0
+    assert export.main([str(run), "-o", str(tmp_path / "policy"), "--check-samples", "64"]) == 0
+    pi = stt_rl.load_policy(tmp_path / "policy", backend="numpy")
+    assert pi.state_names == ("p", "v") or list(pi.state_names) == ["p", "v"]
+    u = pi(np.array([[0.0, 0.0], [0.1, 0.0]]), np.array([0.0, 1.0]))
+    assert u.shape == (2, 1) and np.all(np.isfinite(u))

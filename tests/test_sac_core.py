@@ -213,11 +213,11 @@ def test_sac_update_matches_the_losses_by_hand(env, trained):
                   jax.random.normal(k[2], (B,)), jnp.ones((B,)), jax.random.normal(k[3], (B, 2)))
     eps_pi, eps_next = jax.random.normal(k[4], (2, B, 1))
     learner = Learner(tr.actor, tr.critic, optax.adam(CFG.learning_rate), optax.adam(CFG.learning_rate),
-                      optax.adam(CFG.learning_rate), CFG.gamma, CFG.tau, -1.0)
+                      optax.adam(CFG.learning_rate), 0.97, CFG.tau, -1.0)
     new, m = sac_update(learner, p, batch, eps_pi, eps_next)
     alpha = jnp.exp(p.log_alpha)
     y = losses.soft_target(tr.actor, tr.critic, p.actor, p.target_critic, batch.next_obs, batch.reward,
-                           batch.discount, eps_next, alpha, CFG.gamma)
+                           batch.discount, eps_next, alpha, 0.97)
     c_loss, q_mean = losses.critic_loss(tr.critic, p.critic, batch.obs, batch.action, y)
     a_loss, logp = losses.actor_loss(tr.actor, tr.critic, p.actor, new.critic, batch.obs, eps_pi, alpha)
     np.testing.assert_allclose(float(m["critic_loss"]), float(c_loss), rtol=1e-6)
@@ -229,3 +229,10 @@ def test_sac_update_matches_the_losses_by_hand(env, trained):
     jax.tree.map(lambda t, t0, c: np.testing.assert_allclose(np.asarray(t), np.asarray(t0 + CFG.tau * (c - t0)),
                                                              rtol=1e-6, atol=1e-7),
                  new.target_critic, p.target_critic, new.critic)
+
+
+def test_default_gamma_looks_three_seconds_ahead():
+    from stt_rl.sac.trainer import default_gamma
+
+    assert default_gamma(0.1) == pytest.approx(1 - 0.1 / 3)
+    assert default_gamma(0.001) == 0.999 and default_gamma(1.0) == 0.9  # clipped to [0.9, 0.999]

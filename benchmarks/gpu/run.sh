@@ -11,6 +11,8 @@
 #               filled by an untimed run first (--compile-cache warm; results *_warm_gpu.json)
 #       variants: cart-pole training variants (VARIANTS: ';'-separated override lists) side by side on
 #               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
+#       suite:  the spec suite (benchmarks/spec_suite), seeds 0-2 vmapped per spec, JOBS specs at
+#               a time on the one GPU (default 18: all at once), BUDGET seconds a run (default 400)
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
 #               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
@@ -24,6 +26,10 @@ common=(--override run.figures=false --override run.tensorboard=false)
 # left N: N seconds, or what is left until $deadline if less (the phases that take BUDGET set it)
 left() { local l=$((deadline - SECONDS)); [ "$l" -lt "$1" ] && echo "$l" || echo "$1"; }
 case "$phase" in
+suite)
+    timeout 590 python3 -m benchmarks.spec_suite --vmap-seeds --jobs "${JOBS:-18}" --budget-s "${BUDGET:-400}" \
+        --final-eval-grace-s 60 "${common[@]}" --runs-dir /tmp/spec_suite --out "$out/spec_suite_gpu.json" 2>&1 | tee -a "$log"
+    ;;
 tts)
     timeout 560 python3 benchmarks/time_to_satisfaction.py \
         --configs experiments/turtlebot.toml,experiments/spacecraft.toml --seeds 0,1,2 --timeout 90 \

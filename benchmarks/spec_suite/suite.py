@@ -279,6 +279,7 @@ def markdown(result: dict) -> str:
         f"- seeds {','.join(map(str, result['seeds']))}"
         + (" trained together in one process (sac.num_seeds)" if result["vmap_seeds"] else ", one process each")
         + f"; budget {result['budget_s']:g} s per run; compile cache {result['compile_cache']}"
+        + (f"; {result['jobs']} specs at a time" if result.get("jobs", 1) > 1 else "")
         + (f"; overrides `{' '.join(result['overrides'])}`" if result["overrides"] else "; the configs' defaults"),
         "",
         "Time to 100%: from the command's start (imports, tube, compilation included) to the first "
@@ -332,6 +333,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
                    help="wall-clock seconds per run before it is killed as 'not reached' (default 300)")
     p.add_argument("--final-eval-grace-s", type=float, default=180.0,
                    help="extra seconds for the final evaluation of a run at 100%% before the budget")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="specs trained at the same time (default 1; on a machine with many cores and one GPU, "
+                        "several runs share it: the timings then hold for that sharing)")
     p.add_argument("--vmap-seeds", action="store_true", help="train the seeds in one process (sac.num_seeds), for a GPU")
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                    help="config override for every run, e.g. sac.num_envs=256 (repeatable)")
@@ -362,6 +366,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     budget = a.budget_s if a.budget_s is not None else (QUICK_BUDGET_S if a.quick else 300.0)
     if not budget > 0:
         p.error(f"--budget-s must be > 0, got {budget:g}")
+    if a.jobs < 1:
+        p.error(f"--jobs must be >= 1, got {a.jobs}")
     for o in a.override:
         if "=" not in o or "." not in o.split("=", 1)[0]:
             p.error(f"--override {o!r}: expected section.key=value, e.g. sac.num_envs=256")
@@ -372,13 +378,20 @@ def main(argv: Sequence[str] | None = None) -> dict:
     out = Path(a.out) if a.out else (tmp / "spec_suite_quick.json" if tmp else DEFAULT_OUT)
     t0 = time.time()
     machine = machine_info()
-    specs = []
+
+    def one(n: str) -> dict:
+        runs = run_spec(n, seeds, runs_dir, overrides, budget_s=budget, final_eval_grace_s=a.final_eval_grace_s,
+                        vmap_seeds=a.vmap_seeds, cache=a.compile_cache)
+        return {"name": n, "config": str((SPECS_DIR / f"{n}.toml").relative_to(ROOT)), **spec_info(n),
+                "summary": summarize(runs), "runs": runs}
+
     try:
-        for n in selected:
-            runs = run_spec(n, seeds, runs_dir, overrides, budget_s=budget, final_eval_grace_s=a.final_eval_grace_s,
-                            vmap_seeds=a.vmap_seeds, cache=a.compile_cache)
-            specs.append({"name": n, "config": str((SPECS_DIR / f"{n}.toml").relative_to(ROOT)), **spec_info(n),
-                          "summary": summarize(runs), "runs": runs})
+        if a.jobs == 1:
+            specs = [one(n) for n in selected]
+        else:  # each run is a subprocess: threads only wait on them
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(a.jobs) as pool:
+                specs = list(pool.map(one, selected))
     finally:
         if tmp and not a.runs_dir:
             shutil.rmtree(tmp / "runs", ignore_errors=True)
@@ -386,7 +399,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         "benchmark": "spec_suite", "schema_version": 1, "quick": a.quick,
         "command": "python -m benchmarks.spec_suite " + " ".join(shlex.quote(x) for x in (argv if argv is not None
                                                                                           else sys.argv[1:])),
-        "seeds": seeds, "budget_s": budget, "final_eval_grace_s": a.final_eval_grace_s, "vmap_seeds": a.vmap_seeds,
+        "seeds": seeds, "jobs": a.jobs, "budget_s": budget, "final_eval_grace_s": a.final_eval_grace_s, "vmap_seeds": a.vmap_seeds,
         "compile_cache": a.compile_cache, "overrides": overrides, "wall_s": time.time() - t0, "machine": machine,
         "summary": {s["name"]: f"{s['summary']['seeds_at_100']}/{s['summary']['seeds']} at 100%, median "
                     + ("not reached" if s["summary"]["time_to_100_median_s"] is None
