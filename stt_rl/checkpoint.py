@@ -13,6 +13,7 @@ mid-save left (orbax's temporary directories), and the train CLI's resume calls 
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 import shutil
@@ -39,7 +40,49 @@ class CheckpointError(ConfigError):
 def _why(e: BaseException) -> str:
     """The first line of an exception (tensorstore's messages run over many), with its type."""
     text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0][:200] if text else ''}"
+    first = text[0] if text else ""
+    return f"{type(e).__name__}: {first[:160] + '...' if len(first) > 160 else first}"
+
+
+def _closed_loop(unraisable) -> bool:
+    return isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(unraisable.exc_value)
+
+
+def _quiet_failed_reads() -> None:
+    """Drop the unraisable "Event loop is closed" errors that tensorstore's outstanding reads of a
+    failed restore raise once orbax has closed their event loop, and asyncio's reports of its
+    other failed reads (a dozen tracebacks or more, after the error itself was reported); every
+    other error still reaches the hook and the log."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_stt_rl_quiet", False):
+        return
+
+    def hook(unraisable):
+        if not _closed_loop(unraisable):
+            previous(unraisable)
+
+    hook._stt_rl_quiet = True
+    sys.unraisablehook = hook
+    logging.getLogger("asyncio").addFilter(_orbax_task_errors)
+
+
+_READ_DIRS: set[str] = set()  # the checkpoint folders restored from (their reads' errors are ours)
+
+
+def _orbax_task_errors(record: logging.LogRecord) -> bool:
+    """A logging filter: False for asyncio's "Task/Future exception was never retrieved" of an
+    orbax or tensorstore read of a checkpoint folder (the other reads of a failed restore)."""
+    exc = record.exc_info[1] if record.exc_info else None
+    if exc is None:
+        return True
+    if any(d in str(exc) for d in _READ_DIRS):
+        return False
+    tb = exc.__traceback__
+    while tb is not None:
+        if "orbax" in tb.tb_frame.f_code.co_filename:
+            return False
+        tb = tb.tb_next
+    return True
 
 
 def _leaves(tree) -> tuple[dict, list, Any]:
@@ -74,9 +117,10 @@ class Checkpointer:
         options = ocp.CheckpointManagerOptions(
             enable_async_checkpointing=False,  # a save is on disk when save() returns
             create=create,
-            # A run killed mid-save leaves a tmp dir; only the writer may drop it (a reader, such
-            # as an evaluation during training, would delete a save in progress).
-            cleanup_tmp_directories=create,
+            # A run killed mid-save leaves a tmp dir. Orbax's own cleanup runs in a thread (racing
+            # anything else that reads the folder) and in every reader (which would delete the
+            # save in progress of a training run); the train CLI's resume calls discard_partial.
+            cleanup_tmp_directories=False,
         )
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
@@ -175,6 +219,8 @@ class Checkpointer:
             abstract, trainer.state_shardings,
         )
         failed = []
+        _READ_DIRS.add(self.directory)
+        _quiet_failed_reads()  # before the read: some of those errors come while it fails
         for step in order:
             try:
                 return self._restore(step, target), int(step)
