@@ -56,3 +56,20 @@ def test_config_smoke(path, tmp_path):
     assert row["case"] == cfg.env.name and row["episodes"] == 8
     md = rep.markdown(rep.aggregate([row]))
     assert cfg.env.name in md
+
+
+def test_minimal_quickstart_config_trains_to_satisfaction(tmp_path):
+    """experiments/quickstart.toml is a minimal config ([env] name, an inline spec, [tube] shape,
+    [run] out_dir and a step cap): the tube is planned for the turtlebot and every other setting
+    comes from the defaults (stt_rl.task.resolve). It must reach 100% satisfaction, judged by the
+    monitor on the evaluation rollouts (fewer than the config's 1000, to keep CI short)."""
+    from stt_rl import train as train_mod
+
+    out = tmp_path / "qs"
+    assert train_mod.main(["experiments/quickstart.toml", f"run.out_dir={out}", "run.eval_episodes=200",
+                           "run.final_eval_episodes=200", "run.tensorboard=false", "run.figures=false",
+                           "run.progress=false"]) == 0
+    ev = json.load(open(out / "eval.json"))
+    tube = json.load(open(out / "tube.json"))
+    assert tube["reference"]["peak_input_ratio"] <= 0.85 + 1e-6  # the planned reference's inputs
+    assert ev["episodes"] == 200 and ev["satisfaction"] == 1.0, ev["satisfaction"]
