@@ -184,6 +184,10 @@ def main(argv=None) -> int:
     except task_mod.USER_ERRORS as e:
         print(task_mod.error_line(e), file=sys.stderr)
         return 2
+    if s["nonfinite_episodes"]:
+        print(f"warning: non-finite states in {s['nonfinite_episodes']} of {s['episodes']} rollouts "
+              "(the NaN guard repaired them; they count as unsatisfied): check env.dt and the model "
+              "parameters", file=sys.stderr)
     print(f"satisfaction {100 * s['satisfaction']:.1f}% over {s['episodes']} rollouts, "
           f"robustness mean {s['robustness_mean']:.4g} (min {s['robustness_min']:.4g}), "
           f"peak input {s['input_ratio_max']:.3f} x limit"

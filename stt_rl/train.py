@@ -66,8 +66,17 @@ def _read_rows(path):
         return list(csv.DictReader(f))
 
 
+def _row_steps(path, i: int, row: dict) -> float:
+    try:
+        return float(row["env_steps"])
+    except (KeyError, TypeError, ValueError):
+        raise config_mod.ConfigError(f"{path}, row {i}: env_steps is {row.get('env_steps')!r}, not a "
+                                     "number (the file was edited?)") from None
+
+
 def _truncate_metrics(path, env_steps: int, columns=METRIC_COLUMNS):
-    rows = [r for r in _read_rows(path) if int(float(r["env_steps"])) <= env_steps]
+    rows = [r for i, r in enumerate(_read_rows(path), 2) if _row_steps(path, i, r) <= env_steps]
+    rows = [{k: v for k, v in r.items() if k in columns} for r in rows]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
@@ -216,7 +225,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     wall_offset = 0.0
     state = None
     if resume:
-        state, chunk, meta = _resume_state(mgr, trainer, run_dir, per_chunk)
+        try:
+            state, chunk, meta = _resume_state(mgr, trainer, run_dir, per_chunk)
+        except ckpt.CheckpointError:
+            mgr.close()
+            raise
     if state is not None:
         wall_offset = float(meta.get("wall_time_s") or 0.0)
         if lead:

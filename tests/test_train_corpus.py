@@ -447,3 +447,19 @@ def test_the_corpus_is_large():
     assert len(RANGE_CASES) >= 2 * sum(len(k) for k in C.BOUNDS.values())
     assert {k for _, k in RANGE_CASES} == {f"{s}.{k}" for s, ks in C.BOUNDS.items() for k in ks}
     assert all(dataclasses.is_dataclass(v) for v in C.SECTIONS.values())
+
+
+@pytest.mark.parametrize("error", ["plan", "tube", "timeout"])
+def test_infeasible_plans_and_tubes_are_user_errors(error, capsys, tmp_path, monkeypatch):
+    from stt_rl import plan, tubes
+
+    exc = {"plan": plan.PlanInfeasibleError("no plan within 85% of the input set satisfies the spec"),
+           "tube": tubes.TubeInfeasibleError("no tube satisfies the spec"),
+           "timeout": tubes.TubeTimeoutError("the MILP solver hit its time limit")}[error]
+
+    def infeasible(*a, **k):
+        raise exc
+    monkeypatch.setattr(task_mod, "tube_of", infeasible)
+    rc, err = _run(train_main, [Q, f"run.out_dir={tmp_path / 'run'}"], capsys)
+    _one_line_error(rc, err, f"tube error: {exc}")
+    assert not (tmp_path / "run").exists()
