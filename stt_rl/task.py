@@ -23,7 +23,6 @@ the baselines, the report and the benchmarks all build their runs here.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -34,19 +33,18 @@ from typing import Any, NamedTuple
 
 import jax
 import numpy as np
-from jax.experimental.compilation_cache import compilation_cache
 
 import envs
-from envs.aids import (ActionRepeat, TrainingEpisodeLimit, TubeFeatures, TubeStarts, reference_arrays,
-                       tube_table)
+from envs.aids import ActionRepeat, TrainingEpisodeLimit, TubeFeatures, TubeStarts, reference_arrays
 from envs.base import state_indices
 from envs.wrappers import Disturbance, EpisodeLength, NonFiniteGuard, TimeAugmentation
 from stt_rl import config as config_mod
 from stt_rl import config_io
-from stt_rl import plan, reward, sac, stl, tubes
+from stt_rl import defaults, plan, reward, sac, stl, tubes
+from stt_rl.compile_cache import use_compile_cache
+from stt_rl.rundir import RUN_FILE, TUBE_FILE, fresh_run_dir, save_run_tube, spec_digest
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
-from stt_rl.sac.trainer import default_gamma
 from stt_rl.stl import SpecError
 from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
@@ -56,8 +54,6 @@ __all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config"
            "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE",
            "USER_ERRORS", "error_line"]
 
-TUBE_FILE = "tube.json"
-RUN_FILE = "run.json"
 PLAN_KEYS = ("plan", "input_fraction", "margin_share")
 SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k not in ("path",) + PLAN_KEYS)
 # env.overrides that the run itself sets: a second place to give them would be ambiguous.
@@ -310,14 +306,6 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
                           margin_share=float(cfg.tube.margin_share), milp=milp)
 
 
-def _spec_digest(spec) -> str:
-    doc = {"formula": str(spec.formula), "variables": list(spec.variables),
-           "horizon": repr(float(spec.horizon)),
-           "regions": {k: repr(v) for k, v in sorted(dict(spec.regions or {}).items())},
-           "initial": {k: [repr(float(a)), repr(float(b))] for k, (a, b) in sorted(dict(spec.initial or {}).items())}}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
 def run_record(cfg: Config, spec, env_dt: float) -> dict:
     """What a run directory's tube was made for (``run.json``): the sha256 of the spec (formula,
     variables, horizon, regions, initial set) and the tube's source (tube.path or the resolved
@@ -325,7 +313,7 @@ def run_record(cfg: Config, spec, env_dt: float) -> dict:
     tube = {"path": cfg.tube.path} if cfg.tube.path else {"settings": tube_settings(cfg, env_dt),
                                                           "plan": plan_settings(cfg)}
     return json.loads(json.dumps({"schema": "stt-rl/run", "schema_version": 1,
-                                  "spec_sha256": _spec_digest(spec), "tube": tube}))
+                                  "spec_sha256": spec_digest(spec), "tube": tube}))
 
 
 def _run_tube(cfg: Config, spec, env_cfg, run_dir: str | None):
@@ -351,25 +339,6 @@ def _run_tube(cfg: Config, spec, env_cfg, run_dir: str | None):
             raise ConfigError(f"{run_dir}: its {TUBE_FILE} was made for another {what} than the config's "
                               f"(recorded in {RUN_FILE}); start the run in a new run.out_dir")
     return tubes.load(saved)
-
-
-def save_run_tube(run_dir: str, tube, record: dict) -> None:
-    """Write `tube` to RUN_DIR/tube.json and `record` (``run_record``) to RUN_DIR/run.json."""
-    tube.save(os.path.join(run_dir, TUBE_FILE))
-    with open(os.path.join(run_dir, RUN_FILE), "w") as f:
-        json.dump(record, f, indent=1)
-
-
-def fresh_run_dir(run_dir: str) -> None:
-    """A ConfigError if `run_dir` already holds a run (a tube, checkpoints or metrics): a fresh
-    run never trains on, or writes over, what another left there."""
-    held = [n for n in (TUBE_FILE, "metrics.csv") if os.path.exists(os.path.join(run_dir, n))]
-    ck = os.path.join(run_dir, "checkpoints")
-    if os.path.isdir(ck) and os.listdir(ck):
-        held.append("checkpoints/")
-    if held:
-        raise ConfigError(f"run.out_dir: {run_dir} already holds a run ({', '.join(held)}): resume it with "
-                          f"--resume {run_dir}, or set another run.out_dir")
 
 
 # --------------------------------------------------------------------------- the env stack
@@ -419,61 +388,11 @@ def _state_scale(cfg: Config, state_names) -> np.ndarray:
 # --------------------------------------------------------------------------- defaults
 
 
-
-
-def _ranges(spec, tube, names, dt: float, K: int):
-    """(lo, hi, informed) per state variable: over the initial set, the tube's bounds and the
-    planned reference at the steps; `informed` where more than the initial set bounds it."""
-    lo = np.asarray([min(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
-    hi = np.asarray([max(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
-    informed = np.zeros(len(names), bool)
-    c, h, _ = tube_table(tube, dt, K)
-    for j, v in enumerate(tube.variables):
-        i = names.index(v)
-        lo[i], hi[i] = min(lo[i], float(np.min(c[:, j] - h[:, j]))), max(hi[i], float(np.max(c[:, j] + h[:, j])))
-        informed[i] = True
-    ref = reference_arrays(tube, names, dt, K)
-    if ref is not None:
-        lo, hi = np.minimum(lo, ref[0].min(0)), np.maximum(hi, ref[0].max(0))
-        informed[:] = True
-    return lo, hi, informed
-
-
 def resolve(cfg: Config, spec, tube, env_cfg) -> Config:
     """`cfg` with every key it left to the run (None) chosen from the spec, the tube and the
-    env (README, "Defaults"): the training aids, the discount, the observation's normalization,
-    the reward's gains, the evaluation cadence and the budget. Explicit values stay."""
-    import dataclasses as dc
-
-    dt, horizon = float(env_cfg.dt), float(spec.horizon)
-    K = int(round(horizon / dt))
+    env (``stt_rl.defaults.choose``; README, "Defaults"), validated again. Explicit values stay."""
     names = tuple(envs.dynamics(cfg.env.name, cfg.env.backend, _config=env_cfg).state_names)
-    history_free = cfg.reward.kind != "sparse"
-    has_ref = reference_arrays(tube, names, dt, K) is not None
-    a, sc, r, run = cfg.aids, cfg.sac, cfg.reward, cfg.run
-    pick = lambda v, d: d if v is None else v  # noqa: E731
-    starts = pick(a.tube_starts, 0.9 if history_free else 0.0)
-    features = pick(a.tube_features, bool(sc.time_aware))
-    a = dc.replace(a, tube_starts=starts, tube_features=features,
-                   tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
-                   tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
-                   reference_input=pick(a.reference_input, has_ref and features),
-                   episode_length=pick(a.episode_length,
-                                       min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
-    gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
-    lo, hi, informed = _ranges(spec, tube, names, dt, K)
-    half = np.maximum(0.5 * (hi - lo), np.where(informed, 1e-3, 1.0))
-    sc = dc.replace(sc, gamma=gamma,
-                    obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
-                    obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))
-    if r.gains is None and r.kind == "tube":
-        _, h, _ = tube_table(tube, dt, K)
-        med = np.maximum(np.median(h, axis=0), 1e-6)
-        gains = (1.0 / float(med[0]),) if tube.shape == "ball" else tuple(float(v) for v in 1.0 / (len(med) * med))
-        r = dc.replace(r, gains=gains)
-    run = dc.replace(run, total_steps=pick(run.total_steps, int(np.clip(2000 * K, 400_000, 4_000_000))),
-                     eval_every=pick(run.eval_every, max(6400, 16 * K)))
-    out = cfg.replace(aids=a, sac=sc, reward=r, run=run)
+    out = defaults.choose(cfg, spec, tube, float(env_cfg.dt), names)
     validate(out)
     return out
 
@@ -557,36 +476,3 @@ def build_evaluator(cfg: Config, task: Task, trainer, *, episodes: int | None = 
     return make_evaluator(task.env, trainer.policy, task.spec, task.tube,
                           episodes=int(episodes or cfg.run.eval_episodes), until=cfg.spec.until,
                           keep_trajectories=keep_trajectories, action_repeat=trainer.action_repeat)
-
-
-# --------------------------------------------------------------------------- compile cache
-
-
-def use_compile_cache(enabled: bool = True, directory: str | None = None) -> str | None:
-    """Switch JAX's persistent compilation cache on (`enabled`, run.compile_cache) or off; returns
-    the folder in use. The folder is `directory` (the CLIs' --compile-cache), else
-    $JAX_COMPILATION_CACHE_DIR, else ~/.cache/stt-rl/xla; never a config's, since loading from it
-    runs native code. Functions that compile in over 0.2 s are stored there, keyed by their
-    program, shapes, flags and jax version."""
-    if not enabled:
-        jax.config.update("jax_enable_compilation_cache", False)
-        compilation_cache.reset_cache()
-        return None
-    if directory:
-        path, where = directory, "--compile-cache"
-    elif os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        path, where = os.environ["JAX_COMPILATION_CACHE_DIR"], "$JAX_COMPILATION_CACHE_DIR"
-    else:
-        path, where = os.path.join("~", ".cache", "stt-rl", "xla"), "the compile cache"
-    path = os.path.abspath(os.path.expanduser(path))
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as e:
-        raise ConfigError(f"{where}: cannot create {path}: {e.strerror}") from None
-    if not os.access(path, os.W_OK):
-        raise ConfigError(f"{where}: {path} is not writable")
-    jax.config.update("jax_enable_compilation_cache", True)
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-    compilation_cache.reset_cache()  # JAX decides once per process whether to use the cache: decide again
-    return path
