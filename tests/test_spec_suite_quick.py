@@ -92,6 +92,10 @@ def test_readers(tmp_path):
     assert tube["tube_margin"] == 0.2
     t.write_text(json.dumps({"synthesis": {"time_solve_s": 0.5, "time_verify_s": 0.25}}))
     assert runs.read_tube(t)["tube_time_s"] == 0.75
+    # a planned tube (stt_rl.plan): its total covers the MILP warm start, so nothing is counted twice
+    t.write_text(json.dumps({"synthesis": {"time_total_s": 19.0},
+                             "plan": {"time_milp_s": 1.0, "time_plan_s": 15.0, "time_tube_s": 3.0, "time_total_s": 19.0}}))
+    assert runs.read_tube(t)["tube_time_s"] == 19.0 and runs.read_tube(t)["tube_time_keys"] == ["plan.time_total_s"]
     assert runs.tube_time_from_log("x\ntube: synthesized Tube(rect ...) in 2.3 s\n") == 2.3
     recs = [{"reached": True, "time_to_100_s": 10.0, "tube_time_s": 1.0, "final_satisfaction": 1.0,
              "last_eval_satisfaction": 1.0, "input_ratio_max": 0.5, "status": "reached"},

@@ -84,9 +84,11 @@ def _time_leaves(d, path=()):
 
 
 def read_tube(tube_json: Path) -> dict:
-    """Tube time and margin from a run's tube.json, read defensively: the synthesizer's
-    ``synthesis.time_total_s`` (else the sum of its other ``synthesis.time_*_s``) plus every timing
-    outside ``synthesis`` whose key path names a plan or a reference (the dynamics-aware path)."""
+    """Tube time and margin from a run's tube.json, read defensively. A planned tube
+    (``stt_rl.plan``: its ``plan.time_total_s`` covers the MILP warm start, the reference and
+    the tube around it) gives that total; otherwise the synthesizer's ``synthesis.time_total_s``
+    (else the sum of its other ``synthesis.time_*_s``) plus every timing outside ``synthesis``
+    whose key path names a plan or a reference."""
     out: dict[str, Any] = {"tube_time_s": None, "tube_time_keys": [], "tube_timings": {}, "tube_margin": None}
     try:
         d = json.loads(tube_json.read_text())
@@ -97,6 +99,9 @@ def read_tube(tube_json: Path) -> dict:
     timings = dict(_time_leaves(meta))
     out["tube_timings"] = timings
     keys: list[str] = []
+    if "plan.time_total_s" in timings:  # the whole planned tube, its MILP included
+        out["tube_time_s"], out["tube_time_keys"] = timings["plan.time_total_s"], ["plan.time_total_s"]
+        return out
     if "synthesis.time_total_s" in timings:
         keys.append("synthesis.time_total_s")
     else:
