@@ -265,19 +265,17 @@ def test_a_bad_spec_file_names_its_line(capsys, tmp_path):
 def _out_dir_cases(tmp_path):
     f = tmp_path / "a_file"
     f.write_text("x")
-    ro = tmp_path / "proc"
     return {
         "a file": (str(f), "is a file, not a directory"),
         "under a file": (str(f / "run"), "is a file, not a directory"),
-        "proc": ("/proc/stt-rl-run", "cannot write to"),
+        "proc": ("/proc/stt-rl-run", "cannot write to"),  # root may write anywhere else
         "sys": ("/sys/stt-rl/run", "cannot write to"),
-    }, ro
+    }
 
 
 @pytest.mark.parametrize("case", ["a file", "under a file", "proc", "sys"])
 def test_an_unwritable_out_dir_is_refused_before_the_run_is_built(case, capsys, tmp_path, monkeypatch):
-    cases, _ = _out_dir_cases(tmp_path)
-    out, message = cases[case]
+    out, message = _out_dir_cases(tmp_path)[case]
     built = []
     monkeypatch.setattr(task_mod, "build_task", lambda *a, **k: built.append(1))
     rc, err = _run(train_main, [Q, f"run.out_dir={out}"], capsys)
@@ -440,10 +438,10 @@ def test_edge_values_inside_the_bounds_are_accepted(override, key, value):
     assert getattr(getattr(cfg, sec), k) == value
 
 
-def test_the_corpus_is_large():
-    n = (len(RANGE_CASES) + len(BAD_FILES) + len(OVERRIDES) + len(RULES) + len(BUILD) + 4
-         + len(TRAIN_ARGS) + len(EVAL_ARGS) + 3 + 4 + 12 + 8)
-    assert n >= 120, n
+def test_the_corpus_covers_every_bounded_key():
+    n = len(RANGE_CASES) + len(BAD_FILES) + len(OVERRIDES) + len(RULES) + len(BUILD) + \
+        len(TRAIN_ARGS) + len(EVAL_ARGS)
+    assert n >= 120, n  # the parametrized tables alone; the single cases come on top
     assert len(RANGE_CASES) >= 2 * sum(len(k) for k in C.BOUNDS.values())
     assert {k for _, k in RANGE_CASES} == {f"{s}.{k}" for s, ks in C.BOUNDS.items() for k in ks}
     assert all(dataclasses.is_dataclass(v) for v in C.SECTIONS.values())

@@ -179,7 +179,6 @@ def test_the_guard_makes_a_blow_up_cost_the_rest_of_the_episode():
     env = _poisoned()
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
     s = jax.vmap(env.reset)(keys)
-    x0 = np.asarray(s.obs[:, 0])
     step = jax.jit(jax.vmap(env.step))
     a = jnp.zeros((64, 1))
     for _ in range(3):
@@ -192,7 +191,6 @@ def test_the_guard_makes_a_blow_up_cost_the_rest_of_the_episode():
     np.testing.assert_allclose(r[~blown], -1.0)
     assert np.all(np.asarray(s.done)[blown] == 1) and np.all(np.isfinite(np.asarray(s.obs)))
     assert list(np.asarray(s.metrics["nonfinite"])) == list(blown.astype(np.float32))
-    del x0
 
 
 def test_the_evaluator_counts_the_episodes_the_guard_repaired():
