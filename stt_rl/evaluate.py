@@ -96,6 +96,9 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
     default RUN_DIR/eval.npz); returns the summary."""
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     if out is not None:
+        if os.path.isdir(out):
+            raise ConfigError(f"--out {out}: is a directory; expected a file name (.npz)")
+        out = out if out.endswith(".npz") else out + ".npz"  # as numpy names it
         _check_output("--out", out)
     # The checkpoint is found before the run is rebuilt: a run without one fails at once.
     mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints, create=False)

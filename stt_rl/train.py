@@ -138,6 +138,8 @@ def check_out_dir(run_dir: str, key: str = "run.out_dir") -> None:
     """A ConfigError naming `key` unless the run directory `run_dir` exists as a writable
     directory or can be made: tried by writing a temporary file in it (or in its nearest existing
     parent), removed at once, so a failed check leaves nothing behind."""
+    if not str(run_dir).strip():
+        raise config_mod.ConfigError(f"{key}: empty; expected the run directory's path")
     path = os.path.abspath(run_dir)
     if os.path.exists(path) and not os.path.isdir(path):
         raise config_mod.ConfigError(f"{key}: {run_dir} is a file, not a directory")
@@ -194,9 +196,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     checkpoint. `t_start`: the clock's zero (default: this module's import). Returns env_steps,
     reached_satisfaction and wall_time_s."""
     t_start = T_START if t_start is None else t_start
+    check_out_dir(run_dir, "--resume" if resume else "run.out_dir")
     if not resume:
         task_mod.fresh_run_dir(run_dir)
-    check_out_dir(run_dir, "--resume" if resume else "run.out_dir")
     lead = jax.process_index() == 0  # multi-host: one process writes the files, all checkpoint
     # TensorBoard's import (~0.2-1.3 s) runs in a thread, under the tube synthesis and the XLA
     # compilations (which release the GIL); the writer is first needed after the first chunk.

@@ -273,6 +273,13 @@ def _out_dir_cases(tmp_path):
     }
 
 
+def test_an_empty_out_dir(capsys):
+    rc, err = _run(train_main, [Q, "run.out_dir="], capsys)
+    _one_line_error(rc, err, "no value after '='")
+    rc, err = _run(train_main, [Q, 'run.out_dir=""'], capsys)
+    _one_line_error(rc, err, "config error: run.out_dir: empty")
+
+
 @pytest.mark.parametrize("case", ["a file", "under a file", "proc", "sys"])
 def test_an_unwritable_out_dir_is_refused_before_the_run_is_built(case, capsys, tmp_path, monkeypatch):
     out, message = _out_dir_cases(tmp_path)[case]
