@@ -13,6 +13,7 @@ mid-save left (orbax's temporary directories), and the train CLI's resume calls 
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -64,6 +65,19 @@ def _quiet_failed_reads() -> None:
     hook._stt_rl_quiet = True
     sys.unraisablehook = hook
     logging.getLogger("asyncio").addFilter(_orbax_task_errors)
+
+
+@contextlib.contextmanager
+def _orbax_warnings_off():
+    """Orbax's warnings while it reads (absl's logger), such as a missing metadata file of a
+    broken checkpoint: the failure itself is reported once, by us."""
+    log = logging.getLogger("absl")
+    level = log.level
+    log.setLevel(max(level, logging.ERROR))
+    try:
+        yield
+    finally:
+        log.setLevel(level)
 
 
 _READ_DIRS: set[str] = set()  # the checkpoint folders restored from (their reads' errors are ours)
@@ -122,7 +136,8 @@ class Checkpointer:
             # save in progress of a training run); the train CLI's resume calls discard_partial.
             cleanup_tmp_directories=False,
         )
-        self.manager = ocp.CheckpointManager(self.directory, options=options)
+        with _orbax_warnings_off():  # it reads every step's metadata, a broken one's too
+            self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state, meta: dict | None = None) -> None:
         """Write checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score added), then prune."""
@@ -170,7 +185,8 @@ class Checkpointer:
         for n in names:
             shutil.rmtree(os.path.join(self.directory, n), ignore_errors=True)
         if names:
-            self.manager.reload()
+            with _orbax_warnings_off():
+                self.manager.reload()
         return names
 
     def best_step(self):
@@ -191,7 +207,8 @@ class Checkpointer:
     def meta(self, step: int) -> dict:
         """The meta dict saved with checkpoint `step` (a CheckpointError if it cannot be read)."""
         try:
-            r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+            with _orbax_warnings_off():
+                r = self.manager.restore(int(step), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
             meta = r["meta"]
         except Exception as e:  # any failure to read is a broken checkpoint, whatever raised it
             raise CheckpointError(f"checkpoint {step} in {self.directory}: unreadable meta ({_why(e)})") from None
@@ -234,10 +251,11 @@ class Checkpointer:
 
     def _restore(self, step: int, target):
         stored, leaves, treedef = _leaves(target)
-        r = self.manager.restore(
-            int(step),
-            args=ocp.args.Composite(state=ocp.args.StandardRestore(stored), meta=ocp.args.JsonRestore()),
-        )
+        with _orbax_warnings_off():
+            r = self.manager.restore(
+                int(step),
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(stored), meta=ocp.args.JsonRestore()),
+            )
         restored = [
             r["state"][str(i)] if str(i) in stored
             else jax.device_put(np.zeros(x.shape, x.dtype), x.sharding)

@@ -66,7 +66,12 @@ def _checkpoint_step(mgr, which):
     want = checkpoint_choice(which)
     if isinstance(want, str):
         return want
-    have = {int(mgr.meta(s).get("env_steps", -1)): s for s in mgr.steps()}
+    have = {}
+    for s in mgr.steps():
+        try:
+            have[int(mgr.meta(s).get("env_steps", -1))] = s
+        except (ckpt.CheckpointError, TypeError, ValueError):
+            continue  # an unreadable checkpoint holds no env-step count to match
     if want not in have:
         raise ConfigError(f"--checkpoint {which}: no checkpoint at {want} env steps; there are "
                           f"{', '.join(str(k) for k in sorted(have)) or 'none'}")

@@ -199,6 +199,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     check_out_dir(run_dir, "--resume" if resume else "run.out_dir")
     if not resume:
         task_mod.fresh_run_dir(run_dir)
+    ck_dir = os.path.join(run_dir, "checkpoints")
+    if os.path.exists(ck_dir) and not os.path.isdir(ck_dir):
+        raise config_mod.ConfigError(f"{ck_dir} is a file, not the run's checkpoint directory")
     lead = jax.process_index() == 0  # multi-host: one process writes the files, all checkpoint
     # TensorBoard's import (~0.2-1.3 s) runs in a thread, under the tube synthesis and the XLA
     # compilations (which release the GIL); the writer is first needed after the first chunk.
@@ -220,7 +223,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     per_chunk = trainer.env_steps_per_chunk
     eval_every_chunks = max(1, math.ceil(cfg.run.eval_every / per_chunk))
     total_chunks = max(1, math.ceil(cfg.run.total_steps / per_chunk))
-    mgr = ckpt.Checkpointer(os.path.join(run_dir, "checkpoints"), cfg.run.keep_checkpoints)
+    mgr = ckpt.Checkpointer(ck_dir, cfg.run.keep_checkpoints)
     metrics_path = os.path.join(run_dir, "metrics.csv")
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
 

@@ -468,3 +468,29 @@ def test_infeasible_plans_and_tubes_are_user_errors(error, capsys, tmp_path, mon
     rc, err = _run(train_main, [Q, f"run.out_dir={tmp_path / 'run'}"], capsys)
     _one_line_error(rc, err, f"tube error: {exc}")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("damage", ["checkpoints is a file", "an empty step", "a foreign folder"])
+def test_a_damaged_checkpoint_folder(damage, run_dir, capsys):
+    ck = run_dir / "checkpoints"
+    if damage == "checkpoints is a file":
+        ck.write_text("x")
+        rc, err = _run(train_main, ["--resume", str(run_dir), "--no-eval"], capsys)
+        _one_line_error(rc, err, f"{ck} is a file, not the run's checkpoint directory")
+    else:
+        (ck / ("5" if damage == "an empty step" else "notes")).mkdir(parents=True)
+    if damage == "an empty step":  # no env-step count to match
+        rc, err = _run(evaluate_main, [str(run_dir), "--checkpoint", "800"], capsys)
+        _one_line_error(rc, err, "--checkpoint 800: no checkpoint at 800 env steps; there are none")
+    else:
+        rc, err = _run(evaluate_main, [str(run_dir)], capsys)
+        _one_line_error(rc, err, f"{run_dir}: no checkpoint to evaluate")
+
+
+def test_config_toml_that_is_a_directory(run_dir, capsys):
+    (run_dir / "config.toml").unlink()
+    (run_dir / "config.toml").mkdir()
+    rc, err = _run(evaluate_main, [str(run_dir)], capsys)
+    _one_line_error(rc, err, f"RUN_DIR {run_dir}: not a run directory (no config.toml)")
+    rc, err = _run(train_main, ["--resume", str(run_dir)], capsys)
+    _one_line_error(rc, err, f"--resume {run_dir}: not a run directory (no config.toml)")
