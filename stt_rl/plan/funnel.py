@@ -89,7 +89,8 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     ``span``: the B-spline's knot span in seconds (default: one sample, dt);
     0.5 s); ``max_room``: a cap on beta (default: the reference's robustness);
     ``funnel_time``: the time constant t_c of the funnel that caps the drift envelope (default
-    5% of the horizon, at least 5 steps). Raises ValueError
+    5% of the horizon, at least 5 steps, halved down to one step while the envelope alone keeps
+    less than the target margin). Raises ValueError
     when no certified tube exists around it (``ref.robustness <= 0``, or the envelope alone
     violates the spec)."""
     rho = float(ref.robustness)
@@ -118,10 +119,13 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     drift = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
     half0 = 0.5 * (system.init_hi - system.init_lo)[idx]
     half0 = np.asarray(np.linalg.norm(half0)) if shape == "ball" else half0
-    t_c = funnel_time if funnel_time is not None else max(5 * dt, 0.05 * horizon)
-    cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)
-    env = np.maximum(fit_err, np.minimum(drift, np.maximum(cap, fit_err)))
-    env[0] = np.maximum(env[0], half0)
+
+    def envelope(t_c: float) -> np.ndarray:
+        cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)
+        e = np.maximum(fit_err, np.minimum(drift, np.maximum(cap, fit_err)))
+        e[0] = np.maximum(e[0], half0)
+        return e
+
     meta = {
         "spec": {"text": getattr(spec, "text", "") or str(spec.formula), "formula": str(spec.formula),
                  "variables": list(spec.variables), "horizon": float(spec.horizon)},
@@ -140,8 +144,17 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     target = margin_share * rho
     hi = float(max_room if max_room is not None else rho)
     best = None
-    tube = make(0.0)
-    m0 = float(verify(tube, spec, dt=dt, until=until))
+    # A funnel that the spec cannot afford (an obstacle or a narrow passage near the initial
+    # set) is tightened: the faster the funnel, the sooner the policy must converge onto the
+    # reference, down to a time constant of one step.
+    t_c = funnel_time if funnel_time is not None else max(5 * dt, 0.05 * horizon)
+    while True:
+        env = envelope(t_c)
+        tube = make(0.0)
+        m0 = float(verify(tube, spec, dt=dt, until=until))
+        if m0 >= target or t_c <= dt or funnel_time is not None:
+            break
+        t_c = max(dt, 0.5 * t_c)
     if m0 >= target:
         best, lo = (tube, m0), 0.0
         for _ in range(10):
