@@ -156,3 +156,23 @@ def test_quick_report(quick):
     assert data["summary"][suite.QUICK_SPEC].startswith(f"{u['seeds_at_100']}/1 at 100%")
     md = out.with_suffix(".md").read_text()
     assert f"| {suite.QUICK_SPEC} | spacecraft | 10 s |" in md and "jax " in md
+
+
+def test_reread_joins_results_and_reads_the_tube_times_again(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "tube.json").write_text(json.dumps({"synthesis": {"time_total_s": 19.0}, "plan": {"time_total_s": 19.0}}))
+    rec = {"seed": 0, "run_dir": str(run), "reached": True, "time_to_100_s": 50.0, "tube_time_s": 38.0,
+           "final_satisfaction": 1.0, "last_eval_satisfaction": 1.0, "input_ratio_max": 0.5, "status": "reached"}
+    name = suite.list_specs()[0]
+    base = {"quick": False, "command": "c1", "wall_s": 10.0, "seeds": [0], "vmap_seeds": False, "budget_s": 300.0,
+            "compile_cache": "cold", "overrides": [], "machine": {}}
+    spec = {"name": name, "env": "x", "horizon_s": 1.0, "runs": [dict(rec)]}
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({**base, "specs": [{**spec, "runs": [dict(rec, status="failed", reached=False)]}]}))
+    b.write_text(json.dumps({**base, "command": "c2", "specs": [spec]}))
+    out = suite.main(["--reread", str(a), str(b), "--out", str(tmp_path / "j.json")])
+    (s,) = out["specs"]
+    assert s["runs"][0]["status"] == "reached" and s["runs"][0]["tube_time_s"] == 19.0  # b replaced a; re-read
+    assert s["summary"]["tube_time_median_s"] == 19.0 and out["wall_s"] == 20.0
+    assert "--reread" in (tmp_path / "j.md").read_text()

@@ -281,6 +281,11 @@ def markdown(result: dict) -> str:
         + f"; budget {result['budget_s']:g} s per run; compile cache {result['compile_cache']}"
         + (f"; {result['jobs']} specs at a time" if result.get("jobs", 1) > 1 else "")
         + (f"; overrides `{' '.join(result['overrides'])}`" if result["overrides"] else "; the configs' defaults"),
+    ]
+    if result.get("reread"):
+        lines.append(f"- joined from {len(result['reread']['from'])} results files, the tube times read again from "
+                     f"the run directories (`--reread`)")
+    lines += [
         "",
         "Time to 100%: from the command's start (imports, tube, compilation included) to the first "
         "evaluation in which the STL monitor finds every rollout satisfied. Satisfaction: the final "
@@ -318,6 +323,35 @@ def _jsonable(x):
     return x
 
 
+def reread(paths: Sequence[str], out: Path) -> dict:
+    """Results files joined (a later file's spec replaces an earlier one's) with each run's tube
+    time read again from its run directory (``runs.read_tube``), summaries and markdown redone."""
+    results = [json.loads(Path(f).read_text()) for f in paths]
+    specs: dict[str, dict] = {}
+    for res in results:
+        for sp in res["specs"]:
+            for r in sp["runs"]:
+                tube = Path(r.get("run_dir") or "") / "tube.json"
+                if tube.is_file():
+                    r.update(read_tube(tube))
+            sp["summary"] = summarize(sp["runs"])
+            specs[sp["name"]] = sp
+    result = dict(results[0])
+    result["specs"] = [specs[n] for n in list_specs() if n in specs]
+    result["reread"] = {"from": [str(f) for f in paths], "commands": [r["command"] for r in results],
+                        "wall_s": [r["wall_s"] for r in results]}
+    result["wall_s"] = sum(r["wall_s"] for r in results)
+    result["command"] = " ; ".join(r["command"] for r in results)
+    result["counts"] = {k: sum(r["status"] == k for s in result["specs"] for r in s["runs"]) for k in STATUSES}
+    result = _jsonable(result)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    md = markdown(result)
+    out.with_suffix(".md").write_text(md)
+    print(md)
+    return result
+
+
 # --------------------------------------------------------------------------- CLI
 
 
@@ -346,7 +380,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--out", default=None, help=f"results JSON (default {DEFAULT_OUT.relative_to(ROOT)}; --quick: a "
                                                "temporary file); the markdown table goes next to it (.md)")
     p.add_argument("--list", action="store_true", help="list the suite's specs and exit")
+    p.add_argument("--reread", nargs="+", default=None, metavar="RESULTS_JSON",
+                   help="train nothing: read these results files' run directories again (the tube times, "
+                        "after a fix of the reader), a later file's spec replacing an earlier one's, and "
+                        "write them together to --out")
     a = p.parse_args(argv)
+    if a.reread:
+        if not a.out:
+            p.error("--reread needs --out")
+        return reread(a.reread, Path(a.out))
     names = list_specs()
     if a.list:
         for n in names:
