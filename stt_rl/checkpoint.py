@@ -37,6 +37,8 @@ class CheckpointError(ConfigError):
     """No usable checkpoint: none intact, or a meta that disagrees with its data; the message
     names the directory and what to do."""
 
+    kind = "checkpoint"
+
 
 def _why(e: BaseException) -> str:
     """The first line of an exception (tensorstore's messages run over many), with its type."""

@@ -67,8 +67,10 @@ USER_ERRORS = (ConfigError, SpecError, TubeInfeasibleError, TubeTimeoutError, pl
 
 
 def error_line(e: BaseException) -> str:
-    """The one-line message of a user error `e` (one of USER_ERRORS), with its kind first."""
-    kind = "spec" if isinstance(e, SpecError) else "tube" if isinstance(e, USER_ERRORS[2:]) else "config"
+    """The one-line message of a user error `e` (one of USER_ERRORS), with its kind first (an
+    error class may name its own: ``kind``)."""
+    kind = getattr(type(e), "kind", None) or (
+        "spec" if isinstance(e, SpecError) else "tube" if isinstance(e, USER_ERRORS[2:]) else "config")
     return f"{kind} error: {e}"
 
 

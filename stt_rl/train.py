@@ -126,6 +126,8 @@ class DivergedError(config_mod.ConfigError):
     """The dynamics blew up: the NaN guard ended most episodes (a too large env.dt, model
     parameters that make the system singular)."""
 
+    kind = "run"
+
 
 def _diverged(what: str, blown: float, total: float, env_steps: int) -> DivergedError:
     return DivergedError(

@@ -153,7 +153,7 @@ def test_no_intact_checkpoint_at_all(full, tmp_path, capsys):
         (run / "checkpoints" / s / "state" / "manifest.ocdbt").write_bytes(b"broken")
     assert main(["--resume", str(run), "--no-eval"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("config error: no intact checkpoint in") and "2 (" in err[-1] and "4 (" in err[-1]
+    assert err[-1].startswith("checkpoint error: no intact checkpoint in") and "2 (" in err[-1] and "4 (" in err[-1]
     assert len([ln for ln in err if ln.startswith("warning:")]) == 1
     assert all("Traceback" not in ln for ln in err)
 
@@ -214,7 +214,7 @@ def test_a_run_whose_dynamics_blow_up_stops_with_a_clear_error(tmp_path, capsys)
     assert main(argv) == 2
     err = capsys.readouterr().err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("config error: the dynamics blew up: non-finite states ended")
+    assert last.startswith("run error: the dynamics blew up: non-finite states ended")
     assert "check env.dt and the model parameters (env.overrides)" in last and "Traceback" not in err
     rows = _rows(out / "metrics.csv")
     assert rows and float(rows[0]["nonfinite"]) == float(rows[0]["episodes"]) > 0

@@ -118,8 +118,11 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
             f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
             f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
             f"of the limit). Not met:\n{lines}", culprits, ref.robustness)
-    tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
-                       margin_share=margin_share)
+    try:
+        tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
+                           margin_share=margin_share)
+    except ValueError as e:  # the reference satisfies the spec, but no tube around it certifies
+        raise PlanInfeasibleError(f"{e}; tube.plan = false gives the MILP's tube alone", (), ref.robustness) from None
     t_tube = time.perf_counter()
     meta = dict(tube.meta)
     meta["reference"] = {
