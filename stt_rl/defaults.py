@@ -24,18 +24,17 @@ from stt_rl.sac.trainer import default_gamma
 __all__ = ["choose"]
 
 
-def _ranges(spec, tube, names, dt: float, K: int):
-    """(lo, hi, informed) per state variable: over the initial set, the tube's bounds and the
-    planned reference at the steps; `informed` where more than the initial set bounds it."""
+def _ranges(spec, tube_vars, names, c: np.ndarray, h: np.ndarray, ref):
+    """(lo, hi, informed) per state variable: over the initial set, the tube's bounds (centre c
+    and half-widths h at the steps, in ``tube_vars``) and the planned reference `ref` (or None);
+    `informed` where more than the initial set bounds it."""
     lo = np.asarray([min(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
     hi = np.asarray([max(spec.initial.get(v, (0.0, 0.0))) for v in names], np.float64)
     informed = np.zeros(len(names), bool)
-    c, h, _ = tube_table(tube, dt, K)
-    for j, v in enumerate(tube.variables):
+    for j, v in enumerate(tube_vars):
         i = names.index(v)
         lo[i], hi[i] = min(lo[i], float(np.min(c[:, j] - h[:, j]))), max(hi[i], float(np.max(c[:, j] + h[:, j])))
         informed[i] = True
-    ref = reference_arrays(tube, names, dt, K)
     if ref is not None:
         lo, hi = np.minimum(lo, ref[0].min(0)), np.maximum(hi, ref[0].max(0))
         informed[:] = True
@@ -50,28 +49,29 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
     horizon = float(spec.horizon)
     K = int(round(horizon / dt))
     history_free = cfg.reward.kind != "sparse"
-    has_ref = reference_arrays(tube, names, dt, K) is not None
+    c, h, _ = tube_table(tube, dt, K)
+    ref = reference_arrays(tube, names, dt, K)
+    has_ref = ref is not None
     a, sc, r, run = cfg.aids, cfg.sac, cfg.reward, cfg.run
     pick = lambda v, d: d if v is None else v  # noqa: E731
     starts = pick(a.tube_starts, 0.9 if history_free else 0.0)
     features = pick(a.tube_features, bool(sc.time_aware))
-    a = dataclasses.replace(a, tube_starts=starts, tube_features=features,
-                   tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
-                   tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
-                   reference_input=pick(a.reference_input, has_ref and features),
-                   episode_length=pick(a.episode_length,
-                                       min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
+    a = dataclasses.replace(
+        a, tube_starts=starts, tube_features=features,
+        tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
+        tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
+        reference_input=pick(a.reference_input, has_ref and features),
+        episode_length=pick(a.episode_length, min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
     gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
-    lo, hi, informed = _ranges(spec, tube, names, dt, K)
+    lo, hi, informed = _ranges(spec, tube.variables, names, c, h, ref)
     half = np.maximum(0.5 * (hi - lo), np.where(informed, 1e-3, 1.0))
     sc = dataclasses.replace(sc, gamma=gamma,
-                    obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
-                    obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))
+                             obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
+                             obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))
     if r.gains is None and r.kind == "tube":
-        _, h, _ = tube_table(tube, dt, K)
         med = np.maximum(np.median(h, axis=0), 1e-6)
         gains = (1.0 / float(med[0]),) if tube.shape == "ball" else tuple(float(v) for v in 1.0 / (len(med) * med))
         r = dataclasses.replace(r, gains=gains)
     run = dataclasses.replace(run, total_steps=pick(run.total_steps, int(np.clip(2000 * K, 400_000, 4_000_000))),
-                     eval_every=pick(run.eval_every, max(6400, 16 * K)))
+                              eval_every=pick(run.eval_every, max(6400, 16 * K)))
     return cfg.replace(aids=a, sac=sc, reward=r, run=run)
