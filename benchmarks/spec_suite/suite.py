@@ -343,12 +343,18 @@ def reread(paths: Sequence[str], out: Path) -> dict:
     result["wall_s"] = sum(r["wall_s"] for r in results)
     result["command"] = " ; ".join(r["command"] for r in results)
     result["counts"] = {k: sum(r["status"] == k for s in result["specs"] for r in s["runs"]) for k in STATUSES}
+    return write_results(result, out)
+
+
+def write_results(result: dict, out: Path) -> dict:
+    """`result` as JSON at `out` and its markdown table beside it (.md), printed too."""
     result = _jsonable(result)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
     md = markdown(result)
     out.with_suffix(".md").write_text(md)
     print(md)
+    print(f"wrote {out} and {out.with_suffix('.md')}", file=sys.stderr)
     return result
 
 
@@ -449,11 +455,4 @@ def main(argv: Sequence[str] | None = None) -> dict:
         "counts": {k: sum(r["status"] == k for s in specs for r in s["runs"]) for k in STATUSES},
         "specs": specs,
     }
-    result = _jsonable(result)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
-    md = markdown(result)
-    out.with_suffix(".md").write_text(md)
-    print(md)
-    print(f"wrote {out} and {out.with_suffix('.md')}", file=sys.stderr)
-    return result
+    return write_results(result, out)
