@@ -131,19 +131,14 @@ def validate(cfg: Config) -> None:
         if k in cfg.env.overrides:
             raise ConfigError(f"env.overrides.{k}: not an override of a training run ({why})")
     _check_env_overrides(cfg)
-    # Aids left out (None) are chosen by `resolve`, which validates its result again.
-    if a.tube_starts is not None and not 0.0 <= a.tube_starts <= 1.0:
-        raise ConfigError(f"aids.tube_starts is a probability in [0, 1], got {a.tube_starts}")
-    if not 0.0 <= a.tube_starts_shrink <= 1.0:
-        raise ConfigError(f"aids.tube_starts_shrink must be in [0, 1], got {a.tube_starts_shrink}")
+    # Each key's own range is config.check's (above); these are the rules between keys. Aids
+    # left out (None) are chosen by `resolve`, which validates its result again.
     for key in ("tube_starts_rates", "tube_starts_window", "tube_starts_reference"):
         if getattr(a, key) and a.tube_starts is not None and not a.tube_starts > 0:
             raise ConfigError(f"aids.{key} needs aids.tube_starts > 0 (it shapes the tube starts)")
     w = a.tube_starts_window
     if w and (len(w) != 2 or not 0.0 <= w[0] < w[1]):
         raise ConfigError(f"aids.tube_starts_window must be [a, b] seconds with 0 <= a < b, got {list(w)}")
-    if a.episode_length is not None and not (a.episode_length >= 0 and math.isfinite(a.episode_length)):
-        raise ConfigError(f"aids.episode_length must be >= 0 seconds (0: off), got {a.episode_length}")
     if r.kind == "sparse":
         for key in ("tube_starts", "episode_length"):
             if (getattr(a, key) or 0) > 0:
@@ -154,16 +149,6 @@ def validate(cfg: Config) -> None:
     for key in ("tube_lookahead", "reference_input"):
         if getattr(a, key) and a.tube_features is False:
             raise ConfigError(f"aids.{key} needs aids.tube_features = true")
-    if any(not d > 0 for d in a.tube_lookahead or ()):
-        raise ConfigError(f"aids.tube_lookahead: each entry is a time ahead in seconds > 0, got {list(a.tube_lookahead)}")
-    if not 0.0 < t.input_fraction <= 1.0:
-        raise ConfigError(f"tube.input_fraction is a share of the input set in (0, 1], got {t.input_fraction}")
-    if not 0.0 < t.margin_share < 1.0:
-        raise ConfigError(f"tube.margin_share must be in (0, 1), got {t.margin_share}")
-    if cfg.sac.gamma is not None and not 0.0 < cfg.sac.gamma <= 1.0:
-        raise ConfigError(f"sac.gamma must be in (0, 1], got {cfg.sac.gamma}")
-    if a.action_repeat < 1:
-        raise ConfigError(f"aids.action_repeat must be an integer >= 1, got {a.action_repeat}")
     n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices
     if d and (n % d or b % d):
         raise ConfigError(f"sac.num_devices={d} must divide sac.num_envs={n} and sac.batch_size={b}")
