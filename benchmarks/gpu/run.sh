@@ -13,6 +13,9 @@
 #               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       suite:  the spec suite (benchmarks/spec_suite), seeds 0-2 vmapped per spec, JOBS specs at
 #               a time on the one GPU (default 18: all at once), BUDGET seconds a run (default 400)
+#       grid:   CONFIGS (space-separated config/spec files) x VARIANTS (';'-separated override lists,
+#               "-" for none), all at once on the one GPU, SEEDS (default 3) seeds vmapped each,
+#               BUDGET seconds a run (default 300); every run's metrics.csv and log tail in OUT_DIR/grid.tgz
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
 #               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
@@ -79,6 +82,25 @@ sweep)
             --override sac.num_envs=$n --override sac.updates_per_step=$u --runs-dir /tmp/sweep_${n}_$u \
             --out "$out/tts_sweep_${case}_n${n}_u${u}_gpu.json" 2>&1 | tee -a "$log"
     done
+    ;;
+grid)
+    IFS=';' read -ra vs <<<"${VARIANTS:--}"
+    rm -rf /tmp/grid; mkdir -p /tmp/grid
+    for c in ${CONFIGS:?CONFIGS: config files}; do
+        i=0
+        for v in "${vs[@]}"; do
+            [ "$v" = - ] && v=""
+            d=/tmp/grid/$(basename "$c" .toml)_v$i; mkdir -p "$d"; echo "$d: $v" | tee -a "$log" "$d/variant.txt"
+            # shellcheck disable=SC2086
+            timeout "${BUDGET:-300}" python3 -m stt_rl.train "$c" $v sac.num_seeds=${SEEDS:-3} \
+                run.out_dir="$d/run" run.figures=false run.tensorboard=false run.stop_at_satisfaction=true \
+                --no-eval >"$d/log.txt" 2>&1 &
+            i=$((i + 1))
+        done
+    done
+    wait
+    for d in /tmp/grid/*/; do tail -n 5 "$d/log.txt" >"$d/log_tail.txt"; cp "$d/run/metrics.csv" "$d/run/seeds.csv" "$d/run/config.toml" "$d" 2>/dev/null; done
+    tar czf "$out/grid.tgz" -C /tmp grid --exclude=run
     ;;
 variants)
     IFS=';' read -ra vs <<<"${VARIANTS:?VARIANTS: ';'-separated override lists}"
