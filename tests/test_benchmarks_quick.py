@@ -14,8 +14,9 @@ sys.path.insert(0, ROOT)
 
 from benchmarks import run_all  # noqa: E402
 
-# Phases with a smoke test of their own (tests/test_spec_suite_quick.py): not run twice.
-OWN_TEST = ("spec_suite",)
+# Phases with a smoke test of their own that runs their --quick form (tests/test_spec_suite_quick.py,
+# tests/test_cost_model.py): not run twice.
+OWN_TEST = ("spec_suite", "cost_model")
 
 
 @pytest.fixture(scope="module")
