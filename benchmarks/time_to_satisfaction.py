@@ -14,6 +14,12 @@ the imports, the tube synthesis, every JIT compilation and every evaluation. ``p
 the whole process as seen from here (interpreter start to exit). A seed that never gets there
 within the config's ``run.total_steps`` counts as infinite (null in the JSON) in the median.
 
+Each run also reports its phases (``timings``: the run's ``timings.json``, ``stt_rl.timings``):
+imports, build (config, spec, env), tube, tracing, XLA compilation (split by program: init,
+chunk, evaluator), training, evaluation, checkpoints, logging; they partition the trainer's clock
+up to the end of training, so they sum to ``timings.total_s``, a little past the first 100%
+(the satisfying row's checkpoint). Each config's ``phases_median_s`` is their median over seeds.
+
 ``--compile-cache cold`` (default): each run gets a fresh, empty compile-cache folder (the train
 CLI's ``--compile-cache DIR``), so
 every XLA compilation is in its time, as in a first run on a new machine. ``warm``: the runs share
@@ -36,6 +42,7 @@ import json
 import math
 import os
 import platform
+import resource
 import shlex
 import shutil
 import subprocess
@@ -105,18 +112,49 @@ def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *,
         cmd.append("--no-eval")
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     log_path = run_dir.parent / f"{run_dir.name}.log"
-    t0 = time.time()
+    t0, load0 = time.time(), _load()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with open(log_path, "w") as log:
         try:
             rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=str(ROOT), timeout=timeout).returncode
         except subprocess.TimeoutExpired:
             rc = "timeout"
     wall = time.time() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     rec = {"seed": seed, "command": " ".join(shlex.quote(c) for c in cmd), "returncode": rc,
-           "process_wall_s": wall, **first_satisfaction(run_dir / "metrics.csv")}
+           "process_wall_s": wall,
+           "process_cpu_s": (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime),
+           "loadavg_1min": [load0, _load()], **first_satisfaction(run_dir / "metrics.csv"),
+           "timings": read_timings(run_dir)}
     if rc != 0:
         rec["log_tail"] = log_path.read_text()[-3000:]
     return rec
+
+
+def _load() -> float | None:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+
+
+def read_timings(run_dir: Path) -> dict | None:
+    """The run's phases (its timings.json: phases_s, total_s, compile_s by program), or None."""
+    try:
+        return json.loads((run_dir / "timings.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def median_phases(runs: list[dict]) -> dict | None:
+    """Per phase (and per compiled program, as compilation.<program>), the median over `runs`
+    of their timings; None when no run has them."""
+    tims = [r["timings"] for r in runs if r.get("timings")]
+    if not tims:
+        return None
+    keys = {k: None for t in tims for k in t["phases_s"]}
+    out = {k: _median([t["phases_s"].get(k, 0.0) for t in tims]) for k in keys}
+    progs = {k: None for t in tims for k in t.get("compile_s", {})}
+    out.update({f"compilation.{k}": _median([t["compile_s"].get(k, 0.0) for t in tims]) for k in progs})
+    out["total"] = _median([t["total_s"] for t in tims])
+    return {k: round(v, 3) for k, v in out.items() if v is not None}
 
 
 def first_satisfaction_per_seed(seeds_csv: Path, seeds: Sequence[int]) -> list[dict]:
@@ -145,7 +183,7 @@ def run_vmapped(config: str, seeds: Sequence[int], run_dir: Path, overrides: Seq
     rec = run_seed(config, seeds[0], run_dir, [*overrides, f"sac.num_seeds={len(seeds)}"],
                    timeout=timeout, final_eval=final_eval, compile_cache=compile_cache)
     per = first_satisfaction_per_seed(run_dir / "seeds.csv", seeds)
-    shared = {k: rec[k] for k in ("command", "returncode", "process_wall_s") if k in rec}
+    shared = {k: rec[k] for k in ("command", "returncode", "process_wall_s", "timings") if k in rec}
     return [{**p, **shared, "vmapped_seeds": len(seeds)} for p in per]
 
 
@@ -168,6 +206,7 @@ def summarize_config(runs: list[dict]) -> dict:
         "max_s": max(times) if finite and len(finite) == len(times) else (None if not finite else math.inf),
         "spread_s": (max(finite) - min(finite)) if finite and len(finite) == len(times) else None,
         "times_s": [None if not math.isfinite(t) else t for t in times],
+        "phases_median_s": median_phases(runs),
     }
 
 
@@ -226,6 +265,12 @@ def main(argv: Sequence[str] | None = None) -> dict:
                                               f"not reached (last eval {rec['last_eval_satisfaction']}, "
                                               f"rc {rec['returncode']})") + f"; process {rec['process_wall_s']:.1f} s",
                       file=sys.stderr, flush=True)
+                if rec.get("timings"):
+                    ph = rec["timings"]["phases_s"]
+                    print("  " + ", ".join(f"{k} {v:.1f}" for k, v in ph.items() if v >= 0.05)
+                          + f"; compile by program {rec['timings']['compile_s']}; cpu "
+                          f"{rec.get('process_cpu_s', 0):.1f} s; load {rec['loadavg_1min']}",
+                          file=sys.stderr, flush=True)
                 runs.append(rec)
             rows.append({"config": os.path.relpath(c, ROOT), "name": stem, **summarize_config(runs),
                          **({"warmup": warmup} if warmup else {}), "runs": runs})

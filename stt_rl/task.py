@@ -422,14 +422,18 @@ def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
     return env
 
 
-def build_task(cfg: Config, run_dir: str | None = None) -> Task:
+def build_task(cfg: Config, run_dir: str | None = None, mark=None) -> Task:
     """Spec, tube and the evaluation and training envs of `cfg` (``validate``d here too). With
     `run_dir` (a resume, an evaluation), its tube is reused if it was made for this spec and
-    [tube] (an error if not); if it has none, the new tube is saved there with its record."""
+    [tube] (an error if not); if it has none, the new tube is saved there with its record.
+    `mark(phase)`: called as "build" before the tube and as "tube" after it (stt_rl.timings)."""
+    mark = mark or (lambda phase: None)
     validate(cfg)
     spec = spec_of(cfg)
     env_cfg = env_config(cfg, spec)
+    mark("build")
     tube = _run_tube(cfg, spec, env_cfg, run_dir)
+    mark("tube")
     cfg = resolve(cfg, spec, tube, env_cfg)
     env = make_env(cfg, spec, tube, training=False, env_cfg=env_cfg)
     train_env = make_env(cfg, spec, tube, training=True, env_cfg=env_cfg)

@@ -19,6 +19,7 @@ as those of an uninterrupted run (up to the wall-clock columns).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import sys
@@ -35,10 +36,14 @@ from stt_rl import checkpoint as ckpt
 from stt_rl import config as config_mod
 from stt_rl import plot
 from stt_rl import task as task_mod
+from stt_rl import timings
 from stt_rl.evaluate import OneLineParser, evaluate_run
 from stt_rl.evaluator import summarize
 
-__all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS"]
+__all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS",
+           "TIMINGS_FILE"]
+
+TIMINGS_FILE = "timings.json"  # the run's phases (stt_rl.timings), written at its end
 
 METRIC_COLUMNS = (
     "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min",
@@ -192,12 +197,26 @@ def _resume_state(mgr, trainer, run_dir: str, per_chunk: int):
     return state, chunk, meta
 
 
-def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None) -> dict:
+def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
+    """The summary of `clock` (``stt_rl.timings``), written to the run's TIMINGS_FILE."""
+    s = clock.summary()
+    if jax.process_index() == 0 and os.path.isdir(run_dir):
+        with open(os.path.join(run_dir, TIMINGS_FILE), "w") as f:
+            json.dump(s, f, indent=1)
+    return s
+
+
+def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None,
+          clock: timings.PhaseClock | None = None) -> dict:
     """Train the run of `cfg` (a Config) in `run_dir`: a fresh run (refused if the directory
     already holds one) or, with `resume`, the continuation of the run there from its last
-    checkpoint. `t_start`: the clock's zero (default: this module's import). Returns env_steps,
-    reached_satisfaction and wall_time_s."""
+    checkpoint. `t_start`: the clock's zero (default: this module's import); `clock`: the phase
+    clock to go on with (default: a new one from `t_start`, its first phase "start"). Returns
+    env_steps, reached_satisfaction, wall_time_s and timings (the phases, also in TIMINGS_FILE)."""
     t_start = T_START if t_start is None else t_start
+    if clock is None:
+        clock = timings.PhaseClock(t_start)
+        clock.mark("start")
     check_out_dir(run_dir, "--resume" if resume else "run.out_dir")
     if not resume:
         task_mod.fresh_run_dir(run_dir)
@@ -213,7 +232,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         tb_import = tb_pool.submit(_import_tensorboard)
     # A fresh run writes its files once the run is built: a start that fails leaves the
     # directory as it was, free for the corrected config.
-    task = task_mod.build_task(cfg, run_dir if resume else None)
+    task = task_mod.build_task(cfg, run_dir if resume else None, clock.mark)
     cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     evaluate, _ = task_mod.build_evaluator(cfg, task, trainer)
@@ -228,6 +247,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     mgr = ckpt.Checkpointer(ck_dir, cfg.run.keep_checkpoints)
     metrics_path = os.path.join(run_dir, "metrics.csv")
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
+    clock.mark("build")
 
     wall_offset = 0.0
     state = None
@@ -237,6 +257,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         except ckpt.CheckpointError:
             mgr.close()
             raise
+        clock.mark("checkpoints", "restore")
     if state is not None:
         wall_offset = float(meta.get("wall_time_s") or 0.0)
         if lead:
@@ -246,7 +267,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         print(f"resumed {run_dir} at {chunk * per_chunk:,} env steps", file=sys.stderr)
         last_sat = meta.get("eval_satisfaction")
     else:
-        state = trainer.init(jax.random.PRNGKey(cfg.run.seed))
+        state = jax.block_until_ready(trainer.init(jax.random.PRNGKey(cfg.run.seed)))
+        clock.mark("build", "init")
         chunk = 0
         if lead:
             with open(metrics_path, "w", newline="") as f:
@@ -264,10 +286,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     reached = False
     episodes_seen = blown_seen = 0.0
     while chunk < total_chunks:
-        state, m = trainer.train_chunk(state)
+        with clock.phase("training", "chunk"):
+            state, m = trainer.train_chunk(state)
+            m = {k: float(np.mean(np.asarray(v))) for k, v in jax.device_get(m).items()}
         chunk += 1
         env_steps = chunk * per_chunk
-        m = {k: float(np.mean(np.asarray(v))) for k, v in jax.device_get(m).items()}
         now = time.time()
         dt_chunk = max(now - t_prev, 1e-9)
         t_prev = now
@@ -281,9 +304,10 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         is_eval = chunk % eval_every_chunks == 0 or chunk == total_chunks
         meta = {"chunk": chunk, "env_steps": env_steps}
         if is_eval:
-            sums = [summarize(jax.device_get(evaluate(trainer.seed_params(state, s),
-                                                       _eval_key(cfg.run.seed, env_steps))))
-                    for s in range(trainer.num_seeds)]
+            with clock.phase("evaluation", "evaluator"):
+                sums = [summarize(jax.device_get(evaluate(trainer.seed_params(state, s),
+                                                           _eval_key(cfg.run.seed, env_steps))))
+                        for s in range(trainer.num_seeds)]
             ev = {k: float(np.mean([s[k] for s in sums])) for k in
                   ("satisfaction", "robustness_mean", "robustness_min", "input_ratio_max")}
             ev["tube_fraction"] = float(np.mean([s.get("tube_fraction_mean", math.nan) for s in sums]))
@@ -332,7 +356,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             meta.update(eval_satisfaction=row["eval_satisfaction"],
                         eval_robustness_mean=row["eval_robustness_mean"],
                         eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
-            mgr.save(chunk, state, meta)
+            with clock.phase("checkpoints"):
+                mgr.save(chunk, state, meta)
         if cfg.run.progress and lead:
             done_frac = chunk / total_chunks
             rate = (chunk - chunk_start) * per_chunk / max(time.time() - t_run, 1e-9)
@@ -346,12 +371,16 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             print(f"spec satisfied on every evaluation rollout at {env_steps:,} env steps, "
                   f"{row['wall_time_s']:.1f} s after the start", file=sys.stderr)
             break
+    clock.mark("logging")
     if writer is not None:
         writer.close()
     if tb_pool is not None:
         tb_pool.shutdown()
-    mgr.close()
-    return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall()}
+    clock.mark("logging")
+    mgr.close()  # waits for the last checkpoint's write
+    clock.mark("checkpoints")
+    return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall(),
+            "timings": write_timings(run_dir, clock)}
 
 
 def main(argv=None) -> int:
@@ -373,6 +402,8 @@ def main(argv=None) -> int:
     p.add_argument("--coordinator", default=None, help="with --distributed: host:port of process 0")
     p.add_argument("--num-processes", type=int, default=None, help="with --distributed")
     p.add_argument("--process-id", type=int, default=None, help="with --distributed")
+    clock = timings.PhaseClock(T_START)
+    clock.mark("imports")
     a = p.parse_intermixed_args(argv)  # options may stand between the overrides
     if a.resume and (a.config or a.overrides):
         p.error("--resume takes no config or overrides: the run's config.toml is used")
@@ -391,18 +422,25 @@ def main(argv=None) -> int:
             cfg = task_mod.load_config(a.config, a.overrides)
             run_dir = cfg.run.out_dir
         task_mod.use_compile_cache(cfg.run.compile_cache, a.compile_cache)
-        result = train(cfg, run_dir, resume=bool(a.resume))
+        result = train(cfg, run_dir, resume=bool(a.resume), clock=clock)
         if not a.no_eval and jax.process_index() == 0:
             s = evaluate_run(run_dir, figures=cfg.run.figures)
+            clock.mark("final_evaluation")
     except task_mod.USER_ERRORS as e:
         print(task_mod.error_line(e), file=sys.stderr)
         return 2
+    finally:
+        clock.close()
     if not a.no_eval and jax.process_index() == 0:
         try:
             if cfg.run.figures:
                 plot.learning_curves(run_dir)
         except Exception as e:
             print(f"warning: learning-curve figure failed: {type(e).__name__}: {e}", file=sys.stderr)
+        clock.mark("final_evaluation")
+    if jax.process_index() == 0:
+        timings.log(write_timings(run_dir, clock))
+    if not a.no_eval and jax.process_index() == 0:
         print(
             f"{run_dir}: {result['env_steps']:,} env steps in {result['wall_time_s']:.1f} s; "
             f"final evaluation ({s['episodes']} rollouts, best checkpoint): satisfaction "

@@ -144,6 +144,47 @@ def test_run_dir_holds_everything(full_run):
     assert "steps/s" in se and "ETA" in se and "satisfaction" in so
 
 
+def test_run_logs_its_phases(full_run):
+    """timings.json and the log line: every phase, compilation split by program, summing to
+    the run's wall time (the clock's zero is the train module's import, before jax)."""
+    _, out, _, se = full_run
+    t = json.loads((out / "timings.json").read_text())
+    phases = t["phases_s"]
+    for k in ("imports", "build", "tube", "tracing", "compilation", "training", "evaluation",
+              "checkpoints", "final_evaluation"):
+        assert k in phases and phases[k] >= 0.0, k
+    for k in ("imports", "tracing", "compilation", "training", "evaluation", "final_evaluation"):
+        assert phases[k] > 0.0, k
+    assert {"init", "chunk", "evaluator"} <= set(t["compile_s"])
+    assert abs(sum(phases.values()) - t["total_s"]) < 1e-2
+    last_row = float(_rows(out / "metrics.csv")[-1]["wall_time_s"])
+    assert last_row < t["total_s"]  # the final evaluation comes after the last row
+    assert t["counts"]["compilations"] >= 3
+    line = [ln for ln in se.splitlines() if ln.startswith("timings: ")]
+    assert len(line) == 1 and "compilation" in line[0] and "chunk" in line[0]
+
+
+def test_phase_clock_partitions_the_wall_time():
+    import jax
+    import jax.numpy as jnp
+    from stt_rl import timings
+    t0 = time.time()
+    clock = timings.PhaseClock(t0)
+    time.sleep(0.05)
+    clock.mark("imports")
+    f = jax.jit(lambda x: jnp.sin(x) * 3.0 + jnp.arange(7.0))
+    with clock.phase("training", "chunk"):
+        jax.block_until_ready(f(jnp.float32(0.25)))
+    clock.mark("logging", now=time.time() + 0.01)
+    clock.close()
+    s = clock.summary()
+    assert s["phases_s"]["imports"] >= 0.05
+    assert s["phases_s"]["compilation"] > 0 and s["phases_s"]["tracing"] > 0
+    assert set(s["compile_s"]) == {"chunk"}
+    assert abs(s["total_s"] - (clock._last - t0)) < 1e-3
+    assert "compilation" in timings.format_summary(s)
+
+
 def test_resume_after_kill_matches(full_run):
     d, full, _, _ = full_run
     out = d / "killed"
