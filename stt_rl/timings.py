@@ -14,8 +14,10 @@ what happened inside an interval is moved out of it: traces and lowerings into "
 compilations into "compilation" under the program named by the interval's phase (the program that
 phase runs: "init", "chunk", "evaluator", "final_evaluation"; "build" for the shape checks and
 the small eager ops of the set-up). So the phases partition the wall time from `t_start` to the
-last mark, and ``total_s`` is their sum. Only events of the thread that made the clock count (a
-compilation in another thread overlaps a phase rather than being part of it).
+last mark, and ``total_s`` is their sum. Only events of the thread that made the clock count: a
+program compiled in another thread overlaps the phases (its XLA seconds are in
+``background_compile_s``), and the time spent waiting for it is marked "compilation" under its
+program.
 """
 from __future__ import annotations
 
@@ -70,11 +72,14 @@ class PhaseClock:
         self.counts = collections.Counter()
         self._trace = self._compile = 0.0  # since the last mark
         self._by_fun: dict[str, float] = collections.defaultdict(float)
+        self.background: dict[str, float] = collections.defaultdict(float)
         _register()
         _LISTENING.append(self)
 
     def _event(self, event: str, duration: float, fun_name) -> None:
         if threading.get_ident() != self._thread:
+            if event == COMPILE_EVENT:
+                self.background[str(fun_name)] += duration
             return
         if event in TRACE_EVENTS:
             self._trace += duration
@@ -93,6 +98,8 @@ class PhaseClock:
         spent = max(now - self._last, 0.0)
         trace, comp = min(self._trace, spent), min(self._compile, max(spent - self._trace, 0.0))
         self.phases[phase] += spent - trace - comp
+        if phase == "compilation":  # waiting for a program compiled in another thread
+            self.compile_s[program or phase] += spent - trace - comp
         self.phases["tracing"] += trace
         self.phases["compilation"] += comp
         if comp > 0:
@@ -127,7 +134,8 @@ class PhaseClock:
         top = sorted(self.programs.items(), key=lambda kv: -kv[1])[:8]
         return {"phases_s": phases, "total_s": round(sum(self.phases.values()), 4),
                 "compile_s": {k: round(v, 4) for k, v in sorted(self.compile_s.items(), key=lambda kv: -kv[1])},
-                "programs_s": {k: round(v, 4) for k, v in top}, "counts": dict(self.counts)}
+                "programs_s": {k: round(v, 4) for k, v in top}, "counts": dict(self.counts),
+                "background_compile_s": {k: round(v, 4) for k, v in self.background.items()}}
 
 
 def format_summary(s: dict) -> str:

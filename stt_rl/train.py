@@ -197,6 +197,14 @@ def _resume_state(mgr, trainer, run_dir: str, per_chunk: int):
     return state, chunk, meta
 
 
+def _compile_ahead(pool: ThreadPoolExecutor, jitted, *args):
+    """A future of `jitted` lowered and compiled for `args` (arrays or ShapeDtypeStructs with
+    their shardings) in a thread of `pool`: XLA's compilation releases the GIL, so it runs beside
+    the main thread's work, and the first call with such arguments finds the program in jit's
+    caches instead of tracing and compiling it again."""
+    return pool.submit(lambda: jitted.lower(*args).compile())
+
+
 def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
     """The summary of `clock` (``stt_rl.timings``), written to the run's TIMINGS_FILE."""
     s = clock.summary()
@@ -249,6 +257,14 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
     clock.mark("build")
 
+    # The chunk compiles in a thread from the state's shapes while this one compiles and runs
+    # init; the evaluator's follows once init has given the parameters (their shardings).
+    compile_pool = ThreadPoolExecutor(2, thread_name_prefix="stt-rl-compile")
+    abstract = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
+                            jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.run.seed)),
+                            trainer.state_shardings)
+    chunk_ready = _compile_ahead(compile_pool, trainer.train_chunk, abstract)
+    clock.mark("build")
     wall_offset = 0.0
     state = None
     if resume:
@@ -277,6 +293,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 with open(seeds_path, "w", newline="") as f:
                     csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
         last_sat = None
+    eval_ready = _compile_ahead(compile_pool, evaluate, trainer.seed_params(state, 0),
+                                _eval_key(cfg.run.seed, 0))
+    clock.mark("build")
+    chunk_ready.result()
+    clock.mark("compilation", "chunk")
 
     writer = None
 
@@ -304,6 +325,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         is_eval = chunk % eval_every_chunks == 0 or chunk == total_chunks
         meta = {"chunk": chunk, "env_steps": env_steps}
         if is_eval:
+            if eval_ready is not None:
+                clock.mark("logging")
+                eval_ready.result()
+                clock.mark("compilation", "evaluator")
+                eval_ready = None
             with clock.phase("evaluation", "evaluator"):
                 sums = [summarize(jax.device_get(evaluate(trainer.seed_params(state, s),
                                                            _eval_key(cfg.run.seed, env_steps))))
@@ -372,6 +398,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                   f"{row['wall_time_s']:.1f} s after the start", file=sys.stderr)
             break
     clock.mark("logging")
+    compile_pool.shutdown(wait=False)
     if writer is not None:
         writer.close()
     if tb_pool is not None:
