@@ -22,6 +22,8 @@ import itertools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import sparse
+from scipy.sparse import linalg as splinalg
 
 from stt_rl.tubes.basis import Basis
 from stt_rl.tubes.tube import Tube
@@ -63,21 +65,51 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
     return np.max(dev, 0)
 
 
-def _fit(basis: Basis, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients [n_coef, d] of ``values`` [len(t), d] on ``basis``."""
-    return np.linalg.lstsq(basis.design(t), values, rcond=None)[0]
+class _LeastSquares:
+    """Least-squares fits on ``basis`` at the fixed times ``t``: ``fit(values [len(t), d])`` ->
+    coefficients [n_coef, d], the same solution as numpy's lstsq (the minimum-norm one where the
+    times are fewer than the coefficients). A B-spline's design rows have degree + 1 nonzeros,
+    so the normal equations are banded: factorized once (sparse LU), each fit is a pair of
+    triangular solves instead of a dense SVD (1.9 s a fit at 600 spans)."""
+
+    def __init__(self, basis: Basis, t: np.ndarray):
+        self.design = sparse.csr_matrix(basis.design(t))
+        self.under = self.design.shape[0] < self.design.shape[1]
+        M = self.design @ self.design.T if self.under else self.design.T @ self.design
+        try:
+            self.lu = splinalg.splu(sparse.csc_matrix(M))
+        except RuntimeError:  # singular normal equations (too few distinct times): the SVD
+            self.lu = None
+
+    def fit(self, values: np.ndarray) -> np.ndarray:
+        values = np.asarray(values, np.float64)
+        if self.lu is not None:
+            if self.under:
+                c = self.design.T @ self.lu.solve(values)
+            else:
+                c = self.lu.solve(np.asarray(self.design.T @ values))
+            c = np.asarray(c).reshape(self.design.shape[1], *values.shape[1:])
+            if np.all(np.isfinite(c)):
+                return c
+        return np.linalg.lstsq(self.design.toarray(), values, rcond=None)[0]
 
 
-def _above(basis: Basis, t: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Coefficients of a spline that lies on or above ``target`` [len(t), d] (linearly
+class _Above:
+    """Coefficients of a spline that lies on or above a target [len(t), d] (linearly
     interpolated between the times t) on a grid 10x finer than t: a least-squares fit lifted by
     its worst shortfall there (a B-spline's basis is non-negative and sums to 1, so adding c to
-    every coefficient adds c to the curve)."""
-    c = _fit(basis, t, target)
-    tf = np.linspace(t[0], t[-1], 10 * (len(t) - 1) + 1)
-    want = np.stack([np.interp(tf, t, target[:, j]) for j in range(target.shape[1])], -1)
-    gap = np.max(want - basis.design(tf) @ c, axis=0)
-    return c + np.maximum(gap, 0.0) + 1e-6
+    every coefficient adds c to the curve). The fits and the fine grid's rows are made once."""
+
+    def __init__(self, basis: Basis, t: np.ndarray):
+        self.t, self.ls = t, _LeastSquares(basis, t)
+        self.tf = np.linspace(t[0], t[-1], 10 * (len(t) - 1) + 1)
+        self.fine = sparse.csr_matrix(basis.design(self.tf))
+
+    def __call__(self, target: np.ndarray) -> np.ndarray:
+        c = self.ls.fit(target)
+        want = np.stack([np.interp(self.tf, self.t, target[:, j]) for j in range(target.shape[1])], -1)
+        gap = np.max(want - self.fine @ c, axis=0)
+        return c + np.maximum(gap, 0.0) + 1e-6
 
 
 def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper",
@@ -108,7 +140,8 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     tf = np.sort(np.concatenate([t, 0.5 * (t[1:] + t[:-1])]))
     xr = ref.states[:, idx]
     xf = np.stack([np.interp(tf, t, xr[:, j]) for j in range(len(idx))], -1)
-    c_coef = _fit(basis, tf, xf)
+    c_coef = _LeastSquares(basis, tf).fit(xf)
+    above = _Above(basis, t)
     c_t = basis.design(t) @ c_coef
     # The reference's own distance from the fitted centre, and how far closed-loop runs from
     # the initial set stray, capped by a funnel h0 exp(-t / t_c) from the initial set's
@@ -134,7 +167,7 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
 
     def make(beta: float) -> Tube:
         w = env + beta
-        w_coef = _above(basis, t, w if w.ndim > 1 else w[:, None])
+        w_coef = above(w if w.ndim > 1 else w[:, None])
         if shape == "rect":
             coefs = (c_coef - w_coef, c_coef + w_coef)
         else:

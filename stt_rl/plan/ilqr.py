@@ -25,9 +25,11 @@ _ALPHAS = (1.0, 0.5, 0.25, 0.1, 0.03)
 _TRUST = (0.5, 1.0, 2.0, 4.0, 8.0)  # trust-region factor after accepting each step length
 
 
-def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, curvature=None):
+def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, curvature=None,
+           count=None):
     """Maximize ``objective(X [T+1, n], Z [T, m], tau)``, one iteration per temperature in
-    ``taus``, from the trajectory (X, Z) (X[0] the start). The first rollout follows it in closed
+    ``taus`` (the first ``count`` of them when given: it may be traced, so one compiled program
+    serves any number of iterations), from the trajectory (X, Z) (X[0] the start). The first rollout follows it in closed
     loop, u = sat(bounded(Z_k) - gains_k (x - X_k)) with ``gains`` [T, m, n] (a TVLQR along it),
     so an unstable system that drifts from a nominal by rounding does not fall. ``scales`` [n]
     normalizes the states in the trust region; ``curvature`` [n] (optional) is the objective's
@@ -53,8 +55,7 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
     def iterate(c, tau):
         X, Z, tr = c
         J0, (gx, gz) = jax.value_and_grad(objective, argnums=(0, 1))(X, Z, tau)
-        A = jax.vmap(jax.jacfwd(step_z, 0))(X[:-1], Z)
-        B = jax.vmap(jax.jacfwd(step_z, 1))(X[:-1], Z)
+        A, B = jax.vmap(jax.jacfwd(step_z, (0, 1)))(X[:-1], Z)  # one forward pass for both
         Wk = tr * W if curvature is None else tr * W + jnp.diag(jnp.asarray(curvature, jnp.float32))
         kff, K = riccati_step(A, B, gx, gz, Wk, tr * V)
         Xs, Zs = jax.vmap(lambda a: rollout(Z, X, kff, K, a))(alphas)
@@ -74,5 +75,14 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
 
     xT, (X, Z) = lax.scan(follow, x0, (X[:-1], Z, gains))
     X = jnp.concatenate([X, xT[None]], 0)
-    (X, Z, _), J = lax.scan(iterate, (X, Z, jnp.asarray(trust, jnp.float32)), jnp.asarray(taus))
+    taus = jnp.asarray(taus, jnp.float32)
+    count = taus.shape[0] if count is None else count
+
+    def body(i, c):
+        X, Z, tr, J = c
+        (X, Z, tr), j = iterate((X, Z, tr), taus[i])
+        return X, Z, tr, J.at[i].set(j)
+
+    J = jnp.full(taus.shape, -jnp.inf, jnp.float32)
+    X, Z, _, J = lax.fori_loop(0, count, body, (X, Z, jnp.asarray(trust, jnp.float32), J))
     return X, Z, J

@@ -13,8 +13,7 @@ def tvlqr(step, X, U, Q, R):
     """Gains K_k [T, m, n] of the time-varying LQR along (X [T+1, n], U [T, m]) for
     x' = step(x, u): A_k, B_k the Jacobians at (x_k, u_k); P_T = Q;
     K = (R + B'PB)^-1 B'PA; P = Q + A'P(A - BK)."""
-    A = jax.vmap(jax.jacfwd(step, 0))(X[:-1], U)
-    B = jax.vmap(jax.jacfwd(step, 1))(X[:-1], U)
+    A, B = jax.vmap(jax.jacfwd(step, (0, 1)))(X[:-1], U)  # one forward pass for both
 
     def back(P, ab):
         a, b = ab

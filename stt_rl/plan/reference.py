@@ -44,6 +44,8 @@ __all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales", "FAST_
 # optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
 # iteration).
 FAST_COMPILE = {"xla_backend_optimization_level": 0}
+PLAN_COMPILE = FAST_COMPILE
+SAMPLE_COMPILE = {}
 
 
 @dataclass(frozen=True)
@@ -139,12 +141,12 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     s = state_scales(guess, system)
     formula = nnf(spec.formula)
     svars = tuple(spec.variables)
-    r0 = float(monitor(spec.formula, jnp.asarray(guess[:, idx]), dt, variables=svars, until=until))
+    r0 = float(monitor(spec.formula, guess[:, idx], dt, variables=svars, until=until))
     rs = max(abs(r0), 0.05) if math.isfinite(r0) else 1.0  # the spec's robustness units
     ul = system.input_scale()
     pull_w = np.zeros(n, np.float32)
     pull_w[[names.index(v) for v in tracked]] = 1.0
-    g = jnp.asarray(guess)
+    g = guess  # an argument of the programs, not a constant baked into them
     H = _steps(st.window, dt, 10)
     Rs = min(_steps(st.stride, dt, 1), H)
 
@@ -153,7 +155,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         return (jnp.mean(jnp.sum(u ** 2, -1))
                 + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
 
-    def window_objective(X, Z, known):
+    def window_objective(X, Z, known, g):
         # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
         rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
                               known=known, big=1e3 * rs)
@@ -164,7 +166,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         near = jnp.sum(inside[:, None] * pull_w * (X[:T + 1] - g) ** 2) / (H * rs ** 2)
         return rho / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
 
-    def objective(X, Z, tau, w):
+    def objective(X, Z, tau, w, g):
         """w = (tracking weight, robustness weight): one compiled iLQR serves both stages."""
         rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
         d = pull_w * (X - g) / rs
@@ -177,68 +179,76 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                 - st.effort * effort(Z) - w[1] * 0.1 * sat)
 
     its = max(st.refine_iterations, st.track_iterations, 1)
-    Q = st.lqr_q * jnp.diag(1.0 / s ** 2)
-    Rm = st.lqr_r * jnp.diag(1.0 / ul ** 2)
+    Q = st.lqr_q * np.diag(1.0 / s ** 2)
+    Rm = st.lqr_r * np.diag(1.0 / ul ** 2)
 
-    @partial(jax.jit, compiler_options=FAST_COMPILE)
-    def ilqr(X, Z, taus, w, follow):
-        """``refine`` on the objective with weights w (tracking: (1, 0) with the tracking
-        term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop by a TVLQR along
-        it (``follow`` = 1) or from the rollout of Z (0)."""
-        obj = lambda X, Z, tau: objective(X, Z, tau, w)  # noqa: E731
-        K = follow * tvlqr(system.step, X, system.bounded(Z), Q, Rm)
-        return refine(obj, system, X, Z, K, taus=taus, scales=s, curvature=w[0] * pull_w / rs ** 2)
+    @partial(jax.jit, compiler_options=PLAN_COMPILE)
+    def ilqr(X, Z, taus, count, w, follow, g):
+        """``count`` iterations of ``refine`` on the objective with weights w (tracking: (1, 0)
+        with the tracking term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop
+        by a TVLQR along it (``follow`` = 1) or from the rollout of Z (0). Also returns the
+        inputs along (X, Z) and that TVLQR's gains: with ``count`` = 0, the reference's gains
+        come from this same program."""
+        obj = lambda X, Z, tau: objective(X, Z, tau, w, g)  # noqa: E731
+        U = system.bounded(Z)
+        K = tvlqr(system.step, X, U, Q, Rm)
+        Xn, Zn, _ = refine(obj, system, X, Z, follow * K, taus=taus, scales=s,
+                           curvature=w[0] * pull_w / rs ** 2, count=count)
+        return Xn, Zn, U, K
 
-    rho_taus = jnp.asarray(rs * np.geomspace(st.tau[0], st.tau[1], its), jnp.float32)
-    zero_taus = jnp.full((its,), rs * st.tau[1], jnp.float32)
-    polish_w = jnp.asarray([0.0, 1.0], jnp.float32)
+    rho_taus = np.asarray(rs * np.geomspace(st.tau[0], st.tau[1], its), np.float32)
+    zero_taus = np.full((its,), rs * st.tau[1], np.float32)
+    polish_w = np.asarray([0.0, 1.0], np.float32)
+    track_w = np.asarray([1.0, 0.0], np.float32)
 
     def polish(X, Z):
         """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop."""
-        if st.refine_iterations <= 0:
-            return X, Z
-        X, Z, _ = ilqr(X, jnp.clip(Z, -2.5, 2.5), rho_taus, polish_w, 1.0)
-        return X, Z
+        Xp, Zp, _, _ = ilqr(X, np.clip(np.asarray(Z), -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0, g)
+        return np.asarray(Xp), np.asarray(Zp)
 
-    def track_then_polish():
-        """Stage 0: Gauss-Newton iLQR tracking of the warm start (enough where the warm start is
-        a path the system can follow), then the polish."""
-        Z = jnp.zeros((T, system.m), jnp.float32)
-        X = jnp.zeros((T + 1, n), jnp.float32).at[0].set(x0)
-        Xt, Zt, _ = ilqr(X, Z, zero_taus, jnp.asarray([1.0, 0.0], jnp.float32), 0.0)
-        return (Xt, Zt) + polish(Xt, Zt)
+    @partial(jax.jit, compiler_options=SAMPLE_COMPILE)
+    def sample(seed, g):
+        """Stage 1: receding-horizon MPPI, ``restarts`` runs at once."""
+        keys = jax.random.split(jax.random.PRNGKey(seed), st.restarts)
+        return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g), system, x0, T, window=H, stride=Rs,
+                                         samples=st.samples, iterations=st.mppi_iterations,
+                                         noise=st.noise, key=key))(keys)
 
-    @partial(jax.jit, compiler_options=FAST_COMPILE)
-    @jax.vmap
-    def sample(key):
-        """Stage 1: receding-horizon MPPI."""
-        return mppi(window_objective, system, x0, T, window=H, stride=Rs, samples=st.samples,
-                    iterations=st.mppi_iterations, noise=st.noise, key=key)
+    def judge(X):
+        """The monitor's robustness of one candidate (one compiled program for every call)."""
+        r = float(monitor(spec.formula, np.asarray(X, np.float32)[:, idx], dt, variables=svars, until=until))
+        return r if math.isfinite(r) else -math.inf
 
-    def judge(Xs):
-        r = np.asarray(monitor(spec.formula, Xs[..., idx], dt, variables=svars, until=until))
-        return np.where(np.isfinite(r), r, -np.inf)
-
-    cands_X, cands_Z = [], []
+    cands = []  # (robustness, X, Z), numpy
+    sampling = True
     if st.track_iterations > 0:
-        Xt, Zt, Xp, Zp = track_then_polish()
-        cands_X += [Xt, Xp]
-        cands_Z += [Zt, Zp]
-    # Sampling only where tracking the warm start did not keep half of its robustness (the
-    # dynamics-agnostic plan's): a system that can follow the MILP's centre needs no search.
-    if not cands_X or np.max(judge(jnp.stack(cands_X))) < st.accept_share * max(r0, 0.0) or \
-            np.max(judge(jnp.stack(cands_X))) <= 0:
-        keys = jax.random.split(jax.random.PRNGKey(st.seed), st.restarts)
-        Xm, Zm = sample(keys)
-        for i in range(st.restarts):
-            Xr, Zr = polish(Xm[i], Zm[i])
-            cands_X += [Xm[i], Xr]
-            cands_Z += [Zm[i], Zr]
-    Xc, Zc = jnp.stack(cands_X), jnp.stack(cands_Z)
-    rho = judge(Xc)
+        # Stage 0: Gauss-Newton iLQR tracking of the warm start: enough where the warm start is
+        # a path the system can follow.
+        X = np.zeros((T + 1, n), np.float32)
+        X[0] = x0
+        Xt, Zt, _, _ = ilqr(X, np.zeros((T, system.m), np.float32), zero_taus, st.track_iterations, track_w, 0.0, g)
+        Xt, Zt = np.asarray(Xt), np.asarray(Zt)
+        rt = judge(Xt)
+        cands.append((rt, Xt, Zt))
+        # Sampling only where tracking the warm start did not keep ``accept_share`` of its
+        # robustness (the dynamics-agnostic plan's): a system that can follow the MILP's centre
+        # needs no search.
+        sampling = not (rt > 0 and rt >= st.accept_share * max(r0, 0.0))
+    if sampling:
+        Xm, Zm = sample(st.seed, g)
+        Xm, Zm = np.asarray(Xm), np.asarray(Zm)
+        cands += [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
+    # The polish (its cost is its loop's length, not its arithmetic) starts from the best
+    # ``restarts`` plans found: the tracked one when it was enough, else the best of all.
+    if st.refine_iterations > 0:
+        top = sorted(cands, key=lambda c: -c[0])[:1 if not sampling else st.restarts]
+        for _, Xc, Zc in top:
+            Xp, Zp = polish(Xc, Zc)
+            cands.append((judge(Xp), Xp, Zp))
+    rho = np.asarray([c[0] for c in cands])
     best = int(np.argmax(rho))
-    X, U = Xc[best], system.bounded(Zc[best])
-    K = jax.jit(tvlqr, static_argnums=0, compiler_options=FAST_COMPILE)(system.step, X, U, Q, Rm)
+    _, X, Z = cands[best]
+    _, _, U, K = ilqr(X, Z, zero_taus, 0, polish_w, 1.0, g)  # count 0: the gains along (X, Z)
     u = np.asarray(U, np.float64)
     return Reference(
         t=np.arange(T + 1) * dt, states=np.asarray(X, np.float64), inputs=u,
