@@ -118,3 +118,28 @@ def test_a_spec_beyond_the_input_limits_names_what_was_not_met():
     assert "F[0.9,1]" in msg and "window [0.9, 1] s" in msg and "best robustness" in msg
     assert e.value.best < 0 and e.value.culprits
     assert math.isfinite(e.value.best)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_central_difference_jacobians_match_autodiff(seed):
+    from stt_rl.plan.lqr import FD_STEP, jacobians
+    env = envs.dynamics("cartpole", horizon=1.0)
+    rng = np.random.default_rng(seed)
+    X = jnp.asarray(rng.uniform(-2, 2, (6, 4)), jnp.float32)
+    U = jnp.asarray(rng.uniform(-15, 15, (5, 1)), jnp.float32)
+    A, B = jacobians(env.flow, X, U, np.full(4, FD_STEP), np.full(1, FD_STEP * 20))
+    Ar, Br = jax.vmap(jax.jacfwd(env.flow, (0, 1)))(X[:-1], U)
+    assert np.allclose(A, Ar, atol=2e-4) and np.allclose(B, Br, atol=2e-5)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(2, 40), st.sampled_from([1, 2]), st.integers(0, 2 ** 31 - 1))
+def test_banded_least_squares_is_lstsq(segments, per_span, seed):
+    from stt_rl.plan.funnel import _LeastSquares
+    from stt_rl.tubes.basis import Basis
+    basis = Basis("bspline", 3, segments, 2.0)
+    t = np.linspace(0.0, 2.0, per_span * segments + 1)  # fewer samples than coefficients for 1
+    y = np.random.default_rng(seed).normal(size=(len(t), 2))
+    want = np.linalg.lstsq(basis.design(t), y, rcond=None)[0]
+    assert np.allclose(_LeastSquares(basis, t).fit(y), want, atol=1e-9)

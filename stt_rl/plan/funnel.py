@@ -30,6 +30,7 @@ from stt_rl.tubes.tube import Tube
 from stt_rl.tubes.verify import verify
 
 from .lqr import closed_loop
+from .reference import FAST_COMPILE
 
 __all__ = ["drift_envelope", "tube_around"]
 
@@ -56,7 +57,7 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
     U = jnp.asarray(ref.inputs, jnp.float32)
     K = jnp.asarray(ref.gains, jnp.float32)
     x0s = jnp.asarray(_initial_states(system, count, seed))
-    xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)))(x0s)
+    xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)), compiler_options=FAST_COMPILE)(x0s)
     z = np.concatenate([np.asarray(xs)[..., idx], ref.states[None, :, idx]], 0)
     z = np.where(np.isfinite(z), z, np.inf)
     dev = np.abs(z - centre[None])

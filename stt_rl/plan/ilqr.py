@@ -3,7 +3,7 @@
     X, Z = refine(objective, system, X, Z, taus=..., scales=...)
 
 iLQR-style iterations (Li and Todorov 2004): around the current trajectory, a true rollout of
-the system, linearize the dynamics (A_k, B_k by ``jax.jacfwd``) and the objective
+the system, linearize the dynamics (A_k, B_k by central differences, ``lqr.jacobians``) and the objective
 (J(X + dX, Z + dZ) ~ J + g_x . dX + g_z . dZ, one ``jax.grad`` through the whole signal). The
 linearized objective is a sum over time, so a Riccati recursion with proximal weights (a trust
 region) gives the step as a feed-forward and a feedback; the step is rolled out in closed loop
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .lqr import riccati_step
+from .lqr import FD_STEP, jacobians, riccati_step
 
 __all__ = ["refine"]
 
@@ -55,7 +55,7 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
     def iterate(c, tau):
         X, Z, tr = c
         J0, (gx, gz) = jax.value_and_grad(objective, argnums=(0, 1))(X, Z, tau)
-        A, B = jax.vmap(jax.jacfwd(step_z, (0, 1)))(X[:-1], Z)  # one forward pass for both
+        A, B = jacobians(step_z, X, Z, FD_STEP * s, jnp.full((system.m,), FD_STEP, jnp.float32))
         Wk = tr * W if curvature is None else tr * W + jnp.diag(jnp.asarray(curvature, jnp.float32))
         kff, K = riccati_step(A, B, gx, gz, Wk, tr * V)
         Xs, Zs = jax.vmap(lambda a: rollout(Z, X, kff, K, a))(alphas)

@@ -33,7 +33,7 @@ from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import nnf
 
 from .ilqr import refine
-from .lqr import tvlqr
+from .lqr import FD_STEP, tvlqr
 from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
@@ -191,7 +191,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         come from this same program."""
         obj = lambda X, Z, tau: objective(X, Z, tau, w, g)  # noqa: E731
         U = system.bounded(Z)
-        K = tvlqr(system.step, X, U, Q, Rm)
+        K = tvlqr(system.step, X, U, Q, Rm, FD_STEP * s, FD_STEP * ul)
         Xn, Zn, _ = refine(obj, system, X, Z, follow * K, taus=taus, scales=s,
                            curvature=w[0] * pull_w / rs ** 2, count=count)
         return Xn, Zn, U, K
