@@ -54,7 +54,7 @@ __all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config"
            "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE",
            "USER_ERRORS", "error_line"]
 
-PLAN_KEYS = ("plan", "input_fraction", "margin_share")
+PLAN_KEYS = ("plan", "input_fraction", "margin_share", "widen")
 SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k not in ("path",) + PLAN_KEYS)
 # env.overrides that the run itself sets: a second place to give them would be ambiguous.
 _RUN_OWNED = {"tube": "the tube is [tube]", "reward_gains": "set reward.gains",
@@ -244,8 +244,9 @@ def tube_settings(cfg: Config, env_dt: float) -> dict:
 
 
 def plan_settings(cfg: Config) -> dict:
-    """What the planned tube depends on besides the synthesis settings: tube.plan and its keys."""
-    return {k: getattr(cfg.tube, k) for k in PLAN_KEYS}
+    """What the planned tube depends on besides the synthesis settings: tube.plan and its keys
+    (tube.widen only when on, so run directories from before it was a key still resume)."""
+    return {k: getattr(cfg.tube, k) for k in PLAN_KEYS if k != "widen" or cfg.tube.widen}
 
 
 def tube_of(cfg: Config, spec, env_dt: float, env_cfg=None):
@@ -290,7 +291,7 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
     return plan.plan_tube(spec, bare, shape=kw.get("shape", "rect"), variables=kw.get("variables"),
                           settings=settings, until=kw.get("until", "paper"),
-                          margin_share=float(cfg.tube.margin_share), milp=milp)
+                          margin_share=float(cfg.tube.margin_share), milp=milp, widen=bool(cfg.tube.widen))
 
 
 def run_record(cfg: Config, spec, env_dt: float) -> dict:

@@ -29,6 +29,7 @@ from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import And, Always, Eventually, Release, Until, nnf
 from stt_rl.tubes.synthesize import synthesize
 
+from . import room
 from .funnel import tube_around
 from .reference import PlanSettings, Reference, plan_reference
 from .system import System, input_ratio, system_of
@@ -83,12 +84,14 @@ def _culprits(spec, ref: Reference, until: str):
 
 
 def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
-              until: str = "paper", margin_share: float = 0.3, milp: dict | None = None):
+              until: str = "paper", margin_share: float = 0.3, milp: dict | None = None,
+              widen: bool = False):
     """A tube for ``spec`` that ``env`` (a bare ``envs.dynamics(...)`` env, or anything with
     ``flow`` or the pipeline methods, ``state_names``, ``dt``, ``input_set``) can track within
     ``settings.input_fraction`` of its input set. ``shape``: "rect" or "ball"; ``variables``:
     the tube's (default: those the formula reads); ``milp``: settings for the warm-start MILP
-    (``tubes.synthesize`` keywords). Returns a certified ``Tube`` whose meta holds the
+    (``tubes.synthesize`` keywords); ``widen``: let the tube out to the spec's room around the
+    reference, time by time (``room.widen``). Returns a certified ``Tube`` whose meta holds the
     reference. Raises ``PlanInfeasibleError`` when no plan satisfies the spec, and the MILP's
     errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics."""
     t_start = time.perf_counter()
@@ -123,6 +126,9 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
                            margin_share=margin_share)
     except ValueError as e:  # the reference satisfies the spec, but no tube around it certifies
         raise PlanInfeasibleError(f"{e}; tube.plan = false gives the MILP's tube alone", (), ref.robustness) from None
+    if widen:
+        tube = room.widen(tube, spec, ref.states, ref.state_names, dt=dt, target=margin_share * ref.robustness,
+                          until=until)
     t_tube = time.perf_counter()
     meta = dict(tube.meta)
     meta["reference"] = {
@@ -134,7 +140,7 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
     meta["plan"] = {
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in dataclasses.asdict(settings).items()},
-        "margin_share": margin_share, "milp_margin_uncertified": None,
+        "margin_share": margin_share, "widen": widen, "milp_margin_uncertified": None,
         "time_milp_s": t_milp - t_start, "time_plan_s": t_plan - t_milp,
         "time_tube_s": t_tube - t_plan, "time_total_s": t_tube - t_start,
     }
