@@ -45,7 +45,10 @@ __all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales", "FAST_
 # iteration).
 FAST_COMPILE = {"xla_backend_optimization_level": 0}
 PLAN_COMPILE = FAST_COMPILE
-SAMPLE_COMPILE = {}
+# MPPI too: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
+# 128 samples, CPU time) for 1.4 s more compile, but the changed rounding moves the sampled plans:
+# the cart-pole's fast swing-up got 0.064 instead of 0.168 of robustness (others gained a little).
+SAMPLE_COMPILE = FAST_COMPILE
 
 
 @dataclass(frozen=True)
@@ -238,11 +241,10 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         Xm, Zm = sample(st.seed, g)
         Xm, Zm = np.asarray(Xm), np.asarray(Zm)
         cands += [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
-    # The polish (its cost is its loop's length, not its arithmetic) starts from the best
-    # ``restarts`` plans found: the tracked one when it was enough, else the best of all.
+    # The polish starts from the tracked plan when it was enough, else from every plan found
+    # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin).
     if st.refine_iterations > 0:
-        top = sorted(cands, key=lambda c: -c[0])[:1 if not sampling else st.restarts]
-        for _, Xc, Zc in top:
+        for _, Xc, Zc in list(cands):
             Xp, Zp = polish(Xc, Zc)
             cands.append((judge(Xp), Xp, Zp))
     rho = np.asarray([c[0] for c in cands])
