@@ -44,7 +44,7 @@ if str(ROOT) not in sys.path:  # python benchmarks/run_all.py
     sys.path.insert(0, str(ROOT))
 
 # The suite, in order (issue 7): cheap and independent first, training last.
-BENCHMARKS = ("stl_robustness", "tube_synthesis", "env_throughput", "sac_throughput", "cost_model",
+BENCHMARKS = ("stl_robustness", "tube_synthesis", "tube_time", "env_throughput", "sac_throughput", "cost_model",
               "time_to_satisfaction", "spec_suite")
 # Run only when named in --only: it needs the [h2h] extra (torch, stable-baselines3, gymnasium).
 OPTIONAL = ("sb3_head_to_head",)

@@ -11,7 +11,9 @@ margin and the reference's peak input over its limit, and the machine's load ave
 after. Writes benchmarks/results/tube_time_cpu.json; ``--baseline FILE`` (an earlier output of
 this script) adds that run's numbers per spec as ``baseline``.
 
-    python -m benchmarks.tube_time [--specs NAME,...] [--out FILE] [--baseline FILE]
+    python -m benchmarks.tube_time [--specs NAME,...] [--out FILE] [--baseline FILE] [--quick]
+
+``--quick`` (the smoke test, ``python -m benchmarks --quick``): one spec, QUICK_SPEC.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "benchmarks" / "spec_suite" / "specs"
 DEFAULT_OUT = ROOT / "benchmarks" / "results" / "tube_time_cpu.json"
+QUICK_SPEC = "spacecraft_spinup_axis3"  # the quickest to plan
 COMPILE_EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
                   "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
                   "/jax/core/compile/backend_compile_duration": "compile"}
@@ -142,8 +145,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--baseline", help="an earlier output of this script, joined per spec as 'baseline'")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per spec (default 600)")
     ap.add_argument("--compile-cache", help="a persistent compile cache folder (default: none, cold)")
+    ap.add_argument("--quick", action="store_true", help=f"smoke run: {QUICK_SPEC} only")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.quick:
+        if a.specs:
+            ap.error("--quick plans one spec; leave out --specs")
+        a.specs = QUICK_SPEC
     if a.child:
         print("TUBE_TIME " + json.dumps(child(a.child)), flush=True)
         return {}
@@ -171,7 +179,7 @@ def main(argv=None) -> dict:
         print(_row(r), flush=True)
     import jax
 
-    out = {"benchmark": "tube_time", "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    out = {"benchmark": "tube_time", "quick": a.quick, "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
            "machine": {"cores": os.cpu_count(), "python": platform.python_version(),
                        "platform": platform.platform(), "jax": jax.__version__},
            "compile_cache": a.compile_cache, "results": rows,
