@@ -100,7 +100,7 @@ grid)
     done
     wait
     for d in /tmp/grid/*/; do tail -n 5 "$d/log.txt" >"$d/log_tail.txt"; cp "$d/run/metrics.csv" "$d/run/seeds.csv" "$d/run/config.toml" "$d" 2>/dev/null; done
-    tar czf "$out/grid.tgz" -C /tmp grid --exclude=run
+    tar czf "$out/grid.tgz" --exclude=run --exclude=checkpoints -C /tmp grid
     ;;
 variants)
     IFS=';' read -ra vs <<<"${VARIANTS:?VARIANTS: ';'-separated override lists}"
