@@ -159,20 +159,3 @@ def widen(tube: Tube, spec, states: np.ndarray, state_names, *, dt: float, targe
             return wide.with_margin(m, meta)
         lam *= 0.5
     return tube
-    # The fit sees the midpoints too: a knot span of one sample has more coefficients than samples.
-    tf = np.linspace(0.0, t[-1], 2 * len(t) - 1)
-    above = _Above(tube.basis, tf)
-    lam = 1.0
-    for _ in range(tries):
-        w = np.maximum(w0, lam * room)
-        wf = np.stack([np.interp(tf, t, w[:, j]) for j in range(w.shape[1])], -1)
-        w_coef = above(wf)
-        coefs = (centre_coef - w_coef, centre_coef + w_coef) if tube.shape == "rect" else (centre_coef, w_coef[:, 0])
-        wide = Tube.from_numpy(tube.shape, tube.variables, tube.basis, coefs, float("nan"), tube.meta)
-        m = float(verify(wide, spec, dt=dt, until=until))
-        if m >= share * keep:
-            meta = dict(tube.meta)
-            meta["widened"] = {"lambda": lam, "smooth_s": smooth_s, "uniform_margin": tube.margin}
-            return wide.with_margin(m, meta)
-        lam *= 0.5
-    return tube
