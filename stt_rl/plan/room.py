@@ -75,16 +75,18 @@ def room_profile(spec, states: np.ndarray, state_names, variables, dt: float, *,
     room = np.full((T1, len(tv)), np.inf)
     svars = tuple(spec.variables)
     xs = x[:, [names.index(v) for v in svars]]
+    # |d rho / d x_j| at every sample, the steeper side of each variable: one-sided differences
+    # of the monitor's own literal robustness (piecewise linear, so exact away from its kinks; at
+    # a kink, where a gradient would average the faces, the steeper one). The same moved
+    # signals [2n, T+1, n] serve every literal.
+    n = xs.shape[1]
+    h = 1e-3 * np.maximum(1.0, np.abs(xs))
+    moved = np.stack([xs + s_ * h * np.eye(n)[j] for s_ in (1.0, -1.0) for j in range(n)])
+    steps = np.concatenate([h.T, h.T], 0)
     for lit in literals(spec.formula):
         r = _literal_signal(lit, xs, svars, dt)
-        # |d rho / d x_j| at every sample, the steeper side of each variable: one-sided
-        # differences of the monitor's own literal robustness (piecewise linear, so exact away
-        # from its kinks; at a kink, where a gradient would average the faces, the steeper one).
-        n = xs.shape[1]
-        h = 1e-3 * np.maximum(1.0, np.abs(xs))
-        moved = np.stack([xs + s_ * h * np.eye(n)[j] for s_ in (1.0, -1.0) for j in range(n)])
         rs = _literal_signal(lit, moved, svars, dt)  # [2n, T+1]
-        slope = np.abs(rs - r[None]) / np.concatenate([h.T, h.T], 0)
+        slope = np.abs(rs - r[None]) / steps
         sens = np.sum(np.maximum(slope[:n], slope[n:]), axis=0)
         holds, r = r > 0, r - keep
         ok = holds & np.isfinite(r) & (sens > 1e-9)
@@ -143,13 +145,14 @@ def widen(tube: Tube, spec, states: np.ndarray, state_names, *, dt: float, targe
     ls = _LeastSquares(tube.basis, tf)
     fine = np.linspace(0.0, t[-1], 10 * (len(t) - 1) + 1)
     design = sparse.csc_matrix(tube.basis.design(fine))
+    w0_coef = 0.5 * (hi_c - lo_c) if tube.shape == "rect" else hi_c[:, None]
     lam = 1.0
     for _ in range(tries):
         # w = w0 + delta, delta >= 0: the tube's own width coefficients plus a fit of the extra
         # room, lifted locally so that the spline is >= delta everywhere.
         delta = np.maximum(lam * room - w0, 0.0)
         d_coef = _lift_local(design, fine, tf, delta, ls.fit(delta))
-        w_coef = (0.5 * (hi_c - lo_c) if tube.shape == "rect" else hi_c[:, None]) + d_coef
+        w_coef = w0_coef + d_coef
         coefs = (centre_coef - w_coef, centre_coef + w_coef) if tube.shape == "rect" else (centre_coef, w_coef[:, 0])
         wide = Tube.from_numpy(tube.shape, tube.variables, tube.basis, coefs, float("nan"), tube.meta)
         m = float(verify(wide, spec, dt=dt, until=until))
