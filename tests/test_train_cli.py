@@ -182,7 +182,11 @@ def test_phase_clock_partitions_the_wall_time():
     assert s["phases_s"]["compilation"] > 0 and s["phases_s"]["tracing"] > 0
     assert set(s["compile_s"]) == {"chunk"}
     assert abs(s["total_s"] - (clock._last - t0)) < 1e-3
-    assert "compilation" in timings.format_summary(s)
+    # the log line drops phases under 0.05 s, so its content is checked on fixed figures
+    fixed = {**s, "phases_s": {**s["phases_s"], "compilation": 1.25}, "compile_s": {"chunk": 1.25}}
+    line = timings.format_summary(fixed)
+    assert "compilation 1.2 s (chunk 1.2)" in line or "compilation 1.3 s (chunk 1.3)" in line
+    assert "imports" in line and line.endswith(f"total {s['total_s']:.1f} s")
 
 
 def test_resume_after_kill_matches(full_run):
