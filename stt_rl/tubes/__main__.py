@@ -1,4 +1,5 @@
 """python -m stt_rl.tubes synth FILE -o tube.json [--shape rect|ball] [--basis ...] [--plot tube.png]
+python -m stt_rl.tubes plan CONFIG -o tube.json [--plot tube.png] [--set KEY=VALUE ...]
 python -m stt_rl.tubes verify TUBE.json FILE [--dt DT]
 python -m stt_rl.tubes plot TUBE.json [FILE] -o fig.png
 
@@ -7,12 +8,19 @@ from its flat [tube] table (the SynthesisSettings fields: shape, eta, segments, 
 training config after what it implies (the environment's dt, spec.until), then from the
 command line (--set KEY=VALUE for any setting; VALUE is JSON, a TOML literal or a bare word).
 
+plan makes the tube a training run of CONFIG would plan for its system (``stt_rl.plan.plan_tube``:
+a reference within tube.input_fraction of the input set, a certified tube around it), whatever
+its tube.path says, so that the config can then load the file (tube.path) instead of planning at
+every run. Its --set KEY=VALUE is a config override: a [tube] key (margin_share=0.2) or
+section.key (run.seed=1, the planner's seed).
+
 Exit status: 0 on success (verify: the tube is valid), 1 when verify finds the tube not valid,
 2 on an error: one line on stderr naming the file and key, or the option, and what was expected.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -93,6 +101,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other setting, e.g. --set smoothness=0.1")
     s.add_argument("--plot", help="also write a figure")
+    q = sub.add_parser("plan", help="plan a tube that a training config's system can track")
+    q.add_argument("config", metavar="CONFIG", help="training config (its env is the system)")
+    q.add_argument("-o", "--out", required=True, help="tube JSON to write")
+    q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a config override: a [tube] key, or section.key (run.seed=1)")
+    q.add_argument("--plot", help="also write a figure (the tube, the reference and its input)")
     v = sub.add_parser("verify", help="certified margin of a tube for a spec")
     v.add_argument("tube")
     v.add_argument("spec", metavar="FILE", help="spec file or training config")
@@ -204,6 +218,43 @@ def _synth(a) -> int:
     return 0
 
 
+def _plan(a) -> int:
+    from stt_rl import task  # the run's assembly (the env, the planner): only for plan
+
+    _check_out(a.out, "-o")
+    if a.plot:
+        _check_out(a.plot, "--plot", figure=True)
+    overrides = []
+    for item in a.set:
+        key, eq, val = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not eq or not key or not val.strip():
+            raise CliError(f"--set {item}: expected KEY=VALUE, e.g. --set margin_share=0.2 or --set run.seed=1")
+        key = key if "." in key else f"tube.{key}"
+        overrides.append(f"{key}={val.strip()}")
+    t0 = time.perf_counter()
+    try:
+        cfg = task.load_config(a.config, overrides)
+        cfg = dataclasses.replace(cfg, tube=dataclasses.replace(cfg.tube, path=None, plan=True))
+        spec = task.spec_of(cfg)
+        env_cfg = task.env_config(cfg, spec)
+        tube = task.tube_of(cfg, spec, env_cfg.dt, env_cfg)
+    except task.USER_ERRORS as e:
+        raise CliError(f"{a.config}: {task.error_line(e)}") from None
+    dt_total = time.perf_counter() - t0
+    _save(tube, a.out)
+    ref, pl = tube.meta["reference"], tube.meta["plan"]
+    print(f"{a.out}: {tube}")
+    print(f"reference: robustness {ref['robustness']:.4g}, peak input {ref['peak_input_ratio']:.3f} of the "
+          f"limit (at most {ref['input_fraction']:g}); certified margin {tube.margin:.4g}; MILP "
+          f"{pl['time_milp_s']:.1f} s, plan {pl['time_plan_s']:.1f} s, tube {pl['time_tube_s']:.1f} s "
+          f"(total {dt_total:.1f} s)")
+    if a.plot:
+        _figure(tube, spec, a.plot, "--plot")
+        print(f"figure: {a.plot}")
+    return 0
+
+
 def _tube_for(a, src):
     tube = load(a.tube)
     if src is not None:
@@ -242,7 +293,7 @@ def main(argv=None) -> int:
     """The tubes CLI (see the module doc); returns the exit status."""
     try:
         a = _parser().parse_args(argv)
-        return {"synth": _synth, "verify": _verify, "plot": _plot}[a.cmd](a)
+        return {"synth": _synth, "plan": _plan, "verify": _verify, "plot": _plot}[a.cmd](a)
     except SystemExit as e:  # --help
         return int(e.code or 0)
     except (CliError, SourceError, TubeFileError) as e:
