@@ -34,14 +34,16 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
     so an unstable system that drifts from a nominal by rounding does not fall. ``scales`` [n]
     normalizes the states in the trust region; ``curvature`` [n] (optional) is the objective's
     own curvature -d2J/dx2 per step (diagonal; a quadratic tracking term's), added to the trust
-    region's, so that a tracking problem takes Gauss-Newton steps. Returns (X, Z, J per
-    iteration)."""
+    region's, so that a tracking problem takes Gauss-Newton steps; [T+1, n] gives it per step
+    (a tracking weight that varies in time). Returns (X, Z, J per iteration)."""
     s = jnp.asarray(scales, jnp.float32)
     W = jnp.diag(1.0 / s ** 2)
     V = jnp.eye(system.m, dtype=jnp.float32)
     alphas = jnp.asarray(_ALPHAS, jnp.float32)
     step_z = lambda x, z: system.step(x, system.bounded(z))  # noqa: E731
     x0 = jnp.asarray(X[0], jnp.float32)
+    curv = None if curvature is None else jnp.asarray(curvature, jnp.float32)
+    eye = jnp.eye(system.n, dtype=jnp.float32)
 
     def rollout(Zb, Xb, kff, K, alpha):
         def body(x, xs):
@@ -56,7 +58,7 @@ def refine(objective, system, X, Z, gains, *, taus, scales, trust: float = 1.0, 
         X, Z, tr = c
         J0, (gx, gz) = jax.value_and_grad(objective, argnums=(0, 1))(X, Z, tau)
         A, B = jacobians(step_z, X, Z, FD_STEP * s, jnp.full((system.m,), FD_STEP, jnp.float32))
-        Wk = tr * W if curvature is None else tr * W + jnp.diag(jnp.asarray(curvature, jnp.float32))
+        Wk = tr * W if curvature is None else tr * W + curv[..., :, None] * eye
         kff, K = riccati_step(A, B, gx, gz, Wk, tr * V)
         Xs, Zs = jax.vmap(lambda a: rollout(Z, X, kff, K, a))(alphas)
         Js = jax.vmap(lambda x, z: objective(x, z, tau))(Xs, Zs)

@@ -48,7 +48,7 @@ PLAN_COMPILE = FAST_COMPILE
 # MPPI too: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
 # 128 samples, CPU time) for 1.4 s more compile, but the changed rounding moves the sampled plans:
 # the cart-pole's fast swing-up got 0.064 instead of 0.168 of robustness (others gained a little).
-SAMPLE_COMPILE = FAST_COMPILE
+SAMPLE_COMPILE = {}
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,15 @@ class PlanSettings:
     track_iterations: int = 30
     """Gauss-Newton iLQR iterations that track the warm start first; when that already
     satisfies the spec, MPPI is skipped (0: always sample)."""
+    join_smooth: float = 1.0
+    """The joined plans track the warm start smoothed by two moving averages of this many
+    seconds (the MILP's path turns at once; a pole tracking a turn that sharp tilts far)."""
+    window_share: float = 1.0
+    """MPPI: weight of the window's own robustness (its past optimistic) beside the spec's
+    robustness so far (0: the latter alone)."""
+    join: float = 0.25
+    """After sampling, each sampled plan is tracked towards the warm start from the step where
+    it stays within this distance of it (in the state scales) to the end (0: not)."""
     accept_share: float = 0.5
     """Tracking the warm start is enough when it keeps this share of the warm start's own
     robustness (the MILP centre's, dynamics ignored)."""
@@ -127,6 +136,19 @@ def _steps(seconds: float, dt: float, least: int) -> int:
     return max(least, int(round(seconds / dt)))
 
 
+def _calm(g: np.ndarray, width: int) -> np.ndarray:
+    """``g`` [T+1, n] through two centred moving averages of ``width`` samples (its ends
+    held)."""
+    out = np.asarray(g, np.float64)
+    half = width // 2
+    box = np.ones(2 * half + 1) / (2 * half + 1)
+    for _ in range(2):
+        p = np.concatenate([np.repeat(out[:1], half, 0), out, np.repeat(out[-1:], half, 0)], 0)
+        out = np.stack([np.convolve(p[:, j], box, mode="valid") for j in range(out.shape[1])], -1)
+    out[0] = g[0]
+    return out.astype(np.float32)
+
+
 def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSettings(), *,
                    tracked=(), until: str = "paper") -> Reference:
     """Plan a reference for ``spec`` on ``system`` from the warm start ``guess`` [T+1, n]
@@ -162,15 +184,21 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
         rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
                               known=known, big=1e3 * rs)
+        # The window's own robustness (the executed past optimistic too): the spec so far is a
+        # minimum over time, flat in everything the past's worst violation already undercuts,
+        # and the sampler would let the window drift as far as that.
+        local = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
+                                known=known, big=1e3 * rs, since=known - H + 1)
         k = jnp.minimum(known, T)
         pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
         steps = jnp.arange(T + 1)
         inside = ((steps > known - H) & (steps <= known)).astype(jnp.float32)
         near = jnp.sum(inside[:, None] * pull_w * (X[:T + 1] - g) ** 2) / (H * rs ** 2)
-        return rho / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
+        return (rho + st.window_share * local) / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
 
-    def objective(X, Z, tau, w, g):
-        """w = (tracking weight, robustness weight): one compiled iLQR serves both stages."""
+    def objective(X, Z, tau, w, g, wt):
+        """w = (tracking weight, robustness weight): one compiled iLQR serves every stage; wt
+        [T+1]: the tracking weight per step."""
         rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
         d = pull_w * (X - g) / rs
         # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
@@ -178,7 +206,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
         # Polish: a small pull to the warm start over the whole horizon keeps the plan calm.
         near = jnp.mean(jnp.sum(d * d, -1))
-        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(d * d) - w[1] * st.running_pull * near
+        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(wt[:, None] * d * d) - w[1] * st.running_pull * near
                 - st.effort * effort(Z) - w[1] * 0.1 * sat)
 
     its = max(st.refine_iterations, st.track_iterations, 1)
@@ -186,27 +214,29 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     Rm = st.lqr_r * np.diag(1.0 / ul ** 2)
 
     @partial(jax.jit, compiler_options=PLAN_COMPILE)
-    def ilqr(X, Z, taus, count, w, follow, g):
+    def ilqr(X, Z, taus, count, w, follow, g, wt):
         """``count`` iterations of ``refine`` on the objective with weights w (tracking: (1, 0)
         with the tracking term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop
         by a TVLQR along it (``follow`` = 1) or from the rollout of Z (0). Also returns the
         inputs along (X, Z) and that TVLQR's gains: with ``count`` = 0, the reference's gains
         come from this same program."""
-        obj = lambda X, Z, tau: objective(X, Z, tau, w, g)  # noqa: E731
+        obj = lambda X, Z, tau: objective(X, Z, tau, w, g, wt)  # noqa: E731
         U = system.bounded(Z)
         K = tvlqr(system.step, X, U, Q, Rm, FD_STEP * s, FD_STEP * ul)
         Xn, Zn, _ = refine(obj, system, X, Z, follow * K, taus=taus, scales=s,
-                           curvature=w[0] * pull_w / rs ** 2, count=count)
+                           curvature=w[0] * wt[:, None] * pull_w / rs ** 2, count=count)
         return Xn, Zn, U, K
 
     rho_taus = np.asarray(rs * np.geomspace(st.tau[0], st.tau[1], its), np.float32)
     zero_taus = np.full((its,), rs * st.tau[1], np.float32)
     polish_w = np.asarray([0.0, 1.0], np.float32)
     track_w = np.asarray([1.0, 0.0], np.float32)
+    ones = np.ones((T + 1,), np.float32)
 
     def polish(X, Z):
         """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop."""
-        Xp, Zp, _, _ = ilqr(X, np.clip(np.asarray(Z), -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0, g)
+        Xp, Zp, _, _ = ilqr(X, np.clip(np.asarray(Z), -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0, g,
+                            ones)
         return np.asarray(Xp), np.asarray(Zp)
 
     @partial(jax.jit, compiler_options=SAMPLE_COMPILE)
@@ -216,6 +246,21 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g), system, x0, T, window=H, stride=Rs,
                                          samples=st.samples, iterations=st.mppi_iterations,
                                          noise=st.noise, key=key))(keys)
+
+    track_idx = np.asarray([names.index(v) for v in tracked], int)
+    g_calm = _calm(g, _steps(st.join_smooth, dt, 1)) if st.join_smooth > 0 else g
+
+    def join_step(X):
+        """The first step within ``join`` of the warm start (in the state scales, every tracked
+        variable) after the plan was last 4 times as far (on another branch: the swing-up the
+        warm start does not know), or None."""
+        if track_idx.size == 0:
+            return None
+        dist = np.max(np.abs(np.asarray(X)[:, track_idx] - g[:, track_idx]) / s[track_idx], -1)
+        far = np.nonzero(dist > 4 * st.join)[0]
+        k0 = 0 if far.size == 0 else int(far[-1]) + 1
+        near = np.nonzero(dist[k0:] <= st.join)[0]
+        return k0 + int(near[0]) if near.size and k0 + near[0] < T else None
 
     def judge(X):
         """The monitor's robustness of one candidate (one compiled program for every call)."""
@@ -229,7 +274,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # a path the system can follow.
         X = np.zeros((T + 1, n), np.float32)
         X[0] = x0
-        Xt, Zt, _, _ = ilqr(X, np.zeros((T, system.m), np.float32), zero_taus, st.track_iterations, track_w, 0.0, g)
+        Xt, Zt, _, _ = ilqr(X, np.zeros((T, system.m), np.float32), zero_taus, st.track_iterations, track_w, 0.0, g,
+                            ones)
         Xt, Zt = np.asarray(Xt), np.asarray(Zt)
         rt = judge(Xt)
         cands.append((rt, Xt, Zt))
@@ -240,7 +286,21 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     if sampling:
         Xm, Zm = sample(st.seed, g)
         Xm, Zm = np.asarray(Xm), np.asarray(Zm)
-        cands += [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
+        sampled = [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
+        cands += sampled
+        if st.track_iterations > 0 and st.join > 0:
+            # Stage 1b: from each sampled plan, track the warm start from the time the plan has
+            # joined it for good (a swing-up found by sampling, then the MILP's calm path instead
+            # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals).
+            for _, Xc, Zc in sampled:
+                k = join_step(Xc)
+                if k is None:
+                    continue
+                wt = (np.arange(T + 1) >= k).astype(np.float32)
+                Xj, Zj, _, _ = ilqr(Xc, np.clip(Zc, -2.5, 2.5), zero_taus, st.track_iterations, track_w, 1.0, g_calm,
+                                    wt)
+                Xj, Zj = np.asarray(Xj), np.asarray(Zj)
+                cands.append((judge(Xj), Xj, Zj))
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin).
     if st.refine_iterations > 0:
@@ -250,7 +310,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     rho = np.asarray([c[0] for c in cands])
     best = int(np.argmax(rho))
     _, X, Z = cands[best]
-    _, _, U, K = ilqr(X, Z, zero_taus, 0, polish_w, 1.0, g)  # count 0: the gains along (X, Z)
+    _, _, U, K = ilqr(X, Z, zero_taus, 0, polish_w, 1.0, g, ones)  # count 0: the gains along (X, Z)
     u = np.asarray(U, np.float64)
     return Reference(
         t=np.arange(T + 1) * dt, states=np.asarray(X, np.float64), inputs=u,

@@ -135,10 +135,11 @@ def _until(r1, r2, ka: int, kb: int, out_len: int, tau: float):
 class _SoftEval(_Eval):
     """The monitor's evaluator with soft and/or/temporal operators (atoms are exact)."""
 
-    def __init__(self, x, dt: float, names, until: str, tau: float, known=None, big: float = 1e4):
+    def __init__(self, x, dt: float, names, until: str, tau: float, known=None, big: float = 1e4,
+                 since=None):
         super().__init__(x, dt, names, until)
         self.tau = tau  # may be traced (annealed inside a scan)
-        self.known, self.big = known, big
+        self.known, self.big, self.since = known, big, since
 
     def _fold(self, op, xs):
         out = xs[0]
@@ -174,8 +175,12 @@ class _SoftEval(_Eval):
             return self._until(r1, r2, ka, kb, L)
         r = super()._eval(f, L)
         if self.known is not None and (is_atom(f) or isinstance(f, Not)):
-            # An optimistic future: every literal after sample `known` is satisfied by `big`.
-            r = jnp.where(jnp.arange(L) > self.known, self.big, r)
+            # An optimistic future: every literal after sample `known` is satisfied by `big`
+            # (and before `since`: an optimistic past).
+            out = jnp.arange(L) > self.known
+            if self.since is not None:
+                out = out | (jnp.arange(L) < self.since)
+            r = jnp.where(out, self.big, r)
         return r
 
     def _until(self, r1, r2, ka, kb, L):
@@ -191,7 +196,7 @@ class _SoftEval(_Eval):
 
 
 def soft_robustness(formula, signal, dt: float, names, tau: float, until: str = "paper", *,
-                    known=None, big: float = 1e4):
+                    known=None, big: float = 1e4, since=None):
     """Smooth robustness at t = 0 of ``formula`` on ``signal`` [..., T, n] (components named
     ``names``, sampled every ``dt`` s) at temperature ``tau`` (same units as the robustness).
     ``formula`` must be in negation normal form (``nnf``) when ``known`` is given.
@@ -199,9 +204,11 @@ def soft_robustness(formula, signal, dt: float, names, tau: float, until: str = 
     ``known`` (an int, may be traced): only samples 0..known count; every literal after them
     scores ``big``, an optimistic future, so the value is the robustness of the spec *so far*
     (monotone: every operator of a formula in negation normal form is monotone in its
-    literals). Returns [...]. Jit- and grad-friendly; the signal must cover the horizon."""
+    literals). ``since`` (with ``known``; may be traced): the literals before it score ``big``
+    too, so only samples since..known count (a window's own robustness, whatever the past
+    did). Returns [...]. Jit- and grad-friendly; the signal must cover the horizon."""
     x = jnp.asarray(signal)
     need = interval_samples(0.0, float(formula.horizon), float(dt))[1] + 1
     if x.shape[-2] < need:
         raise ValueError(f"signal has {x.shape[-2]} samples, the formula needs {need}")
-    return _SoftEval(x, float(dt), tuple(names), until, tau, known, big)(formula, 1)[..., 0]
+    return _SoftEval(x, float(dt), tuple(names), until, tau, known, big, since)(formula, 1)[..., 0]
