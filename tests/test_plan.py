@@ -49,6 +49,24 @@ def test_soft_robustness_known_prefix_is_the_spec_so_far():
     assert np.all(np.isfinite(np.asarray(g)))
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 40), st.integers(0, 40), st.integers(0, 2 ** 31 - 1))
+def test_soft_robustness_window_alone_is_the_spec_on_that_window(since, length, seed):
+    # since..known: the literals outside score `big` (past and future optimistic); against a
+    # direct evaluation of G[0,1](x >= 0) & F[0.5,2](y <= 0.5) on the masked literal values.
+    known = min(since + length, 40)
+    f = nnf(stl.parse("G[0,1] (x >= 0) & F[0.5,2] (y <= 0.5)", variables=("x", "y")))
+    x = np.random.default_rng(seed).uniform(-1, 1, (41, 2)).astype(np.float32)
+    big = 100.0
+    k = np.arange(41)
+    inside = (k >= since) & (k <= known)
+    a = np.where(inside, x[:, 0], big)
+    b = np.where(inside, 0.5 - x[:, 1], big)
+    want = min(a[:11].min(), b[5:21].max())
+    got = float(soft_robustness(f, x, 0.1, ("x", "y"), 0.0, known=known, big=big, since=since))
+    assert got == pytest.approx(want, abs=1e-6)
+
+
 def _spec(text, variables, horizon, initial, regions=None):
     return stl.spec_from_dict({"variables": list(variables), "horizon": horizon, "formula": text,
                                "regions": regions or {}, "initial": initial})
