@@ -73,10 +73,12 @@ def test_plan_writes_the_planned_tube_with_its_reference_and_figure(tmp_path, ca
 
 def test_plan_names_what_the_system_cannot_meet(tmp_path, capsys):
     # w3 from 0.5 to 16 rad/s in 2 s needs 775 N m on J3 = 100 kg m^2 alone: beyond 85% of 700.
+    # With --dwell the stronger version fails first (a note), then the spec itself, named.
     cfg = _config(tmp_path, "F[1.9,2] (w3 >= 16.0)")
     out = tmp_path / "t.json"
-    assert main(["plan", str(cfg), "-o", str(out)]) == 2
-    err = capsys.readouterr().err
+    assert main(["plan", str(cfg), "-o", str(out), "--dwell", "0.05"]) == 2
+    note, err = capsys.readouterr().err.split("\n", 1)
+    assert note.startswith("note: no plan meets the spec with a dwell of 0.05 s")
     assert err.startswith("error: ") and str(cfg) in err
     assert "window [1.9, 2] s" in err and "best robustness" in err
     assert not out.exists()
