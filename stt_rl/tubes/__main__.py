@@ -254,9 +254,10 @@ def _plan(a) -> int:
         if a.dwell:
             try:
                 tube = _dwelled(task, cfg, spec, env_cfg, a.dwell, a.slack)
-            except plan.PlanInfeasibleError as e:
+            except (plan.PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
+                why = f"best robustness {e.best:.4g}" if isinstance(e, plan.PlanInfeasibleError) else str(e).splitlines()[0]
                 print(f"note: no plan meets the spec with a dwell of {a.dwell:g} s and slack {a.slack:g} "
-                      f"(best robustness {e.best:.4g}); planning for the spec itself", file=sys.stderr)
+                      f"({why}); planning for the spec itself", file=sys.stderr)
         if tube is None:
             tube = task.tube_of(cfg, spec, env_cfg.dt, env_cfg)
     except task.USER_ERRORS as e:
