@@ -5,8 +5,8 @@
     bare = envs.dynamics("turtlebot", v_max=10.0)                            # no wrappers
     env = envs.wrap(bare, envs.config("turtlebot", tube=tube))               # the standard stack
 
-Every environment is a brax `Env` (reset(rng), step(state, action), observation_size,
-action_size); actions live in [-1, 1]^m and are mapped onto the physical input set.
+Every environment has brax's `Env` interface (envs.interface: reset(rng), step(state, action),
+observation_size, action_size) without importing brax; actions live in [-1, 1]^m and are mapped onto the physical input set.
 """
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import importlib.resources
 import os
 import pathlib
 
-from envs import _quiet  # noqa: F401  (first: imports MJX without its warp probe's two lines)
 from envs import config as _config
 from envs import aids, wrappers
 from envs.base import AnalyticEnv, DynamicsEnv, rk4

@@ -2,8 +2,8 @@
 
 `mujoco.mjx.warp` tries `import warp` at import time and, where warp is absent (everywhere but an
 NVIDIA-warp install), *prints* "Failed to import warp: ..." and "Failed to import mujoco_warp: ..."
-to stdout: the probe's expected outcome, not an error. brax imports it, so every start showed them.
-Imported first by `envs` (before brax): only lines starting with those two prefixes are dropped, only
+to stdout: the probe's expected outcome, not an error. brax imports it too.
+Imported first by `envs.mjx` (before MJX): only lines starting with those two prefixes are dropped, only
 while that import runs; anything else it writes passes through, and an import error still raises.
 """
 from __future__ import annotations

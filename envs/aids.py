@@ -19,7 +19,7 @@ from typing import Any, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from brax.envs.base import Env, State
+from envs.interface import Env, State
 
 from envs.base import state_indices
 from envs.wrappers import TimeAugmentation, Wrapper, raw_key, select

@@ -1,6 +1,6 @@
 """The bare dynamics environment: physical state, input map and clock, nothing else.
 
-`DynamicsEnv` is a brax `Env`. Its observation is the physical state x (in `state_names` order), its
+`DynamicsEnv` is an `Env` (brax's interface, envs.interface). Its observation is the physical state x (in `state_names` order), its
 reward is 0 and it never ends an episode: the tube reward, the time feature, the horizon, auto-reset,
 disturbances and NaN handling are wrappers (`envs.wrappers`). A backend supplies four methods:
 `init_pipeline(x0)`, `pipeline_step(pipeline_state, u)`, `physical_state(pipeline_state)` and
@@ -20,7 +20,7 @@ from typing import Callable, Mapping, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from brax.envs.base import Env, State
+from envs.interface import Env, State
 
 Array = jax.Array
 

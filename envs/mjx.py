@@ -21,6 +21,8 @@ import os
 import re
 from typing import Any, Callable, Mapping, Sequence
 
+from envs import _quiet  # noqa: F401  (first: imports MJX without its warp probe's two lines)
+
 import jax
 import jax.numpy as jnp
 import mujoco

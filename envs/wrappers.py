@@ -21,8 +21,8 @@ from typing import Any, Mapping, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from brax.envs.base import Env, State
-from brax.envs.base import Wrapper as _BraxWrapper
+from envs.interface import Env, State
+from envs.interface import Wrapper as _Wrapper
 
 from envs.base import DynamicsEnv, state_indices
 
@@ -36,8 +36,8 @@ def sum_last(x):
     return acc
 
 
-class Wrapper(_BraxWrapper):
-    """brax's wrapper: forwards reset/step/sizes, and any other attribute, to `self.env`."""
+class Wrapper(_Wrapper):
+    """The interface's wrapper (brax's, envs.interface): forwards reset/step/sizes, and any other attribute, to `self.env`."""
 
 
 def raw_key(rng):

@@ -197,14 +197,6 @@ def _resume_state(mgr, trainer, run_dir: str, per_chunk: int):
     return state, chunk, meta
 
 
-def _compile_ahead(pool: ThreadPoolExecutor, jitted, *args):
-    """A future of `jitted` lowered and compiled for `args` (arrays or ShapeDtypeStructs with
-    their shardings) in a thread of `pool`: XLA's compilation releases the GIL, so it runs beside
-    the main thread's work, and the first call with such arguments finds the program in jit's
-    caches instead of tracing and compiling it again."""
-    return pool.submit(lambda: jitted.lower(*args).compile())
-
-
 def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
     """The summary of `clock` (``stt_rl.timings``), written to the run's TIMINGS_FILE."""
     s = clock.summary()
@@ -257,13 +249,20 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
     clock.mark("build")
 
-    # The chunk compiles in a thread from the state's shapes while this one compiles and runs
-    # init; the evaluator's follows once init has given the parameters (their shardings).
-    compile_pool = ThreadPoolExecutor(2, thread_name_prefix="stt-rl-compile")
+    # Start-up: the programs are traced and lowered here, one after the other (Python, under the
+    # GIL), then XLA compiles them side by side in threads (its compilation releases the GIL).
+    # Tracing in a thread instead would hold up this one's own small eager ops meanwhile.
+    compile_pool = ThreadPoolExecutor(3, thread_name_prefix="stt-rl-compile")
+    key = jax.random.PRNGKey(cfg.run.seed)
     abstract = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
-                            jax.eval_shape(trainer.init, jax.random.PRNGKey(cfg.run.seed)),
-                            trainer.state_shardings)
-    chunk_ready = _compile_ahead(compile_pool, trainer.train_chunk, abstract)
+                            jax.eval_shape(trainer.init, key), trainer.state_shardings)
+    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
+    chunk_ready = compile_pool.submit(trainer.train_chunk.lower(abstract).compile)
+    # The evaluator's parameters: one seed's actor, laid out as the state's (replicated).
+    params = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape[1:], a.dtype, sharding=sh),
+                          abstract.actor_params, trainer.state_shardings.actor_params)
+    eval_ready = compile_pool.submit(
+        evaluate.lower(params, jax.eval_shape(_eval_key, cfg.run.seed, 0)).compile)
     clock.mark("build")
     wall_offset = 0.0
     state = None
@@ -283,7 +282,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         print(f"resumed {run_dir} at {chunk * per_chunk:,} env steps", file=sys.stderr)
         last_sat = meta.get("eval_satisfaction")
     else:
-        state = jax.block_until_ready(trainer.init(jax.random.PRNGKey(cfg.run.seed)))
+        if init_ready is None:  # a resume that found no checkpoint: a fresh start after all
+            init_ready = compile_pool.submit(trainer.init.lower(key).compile)
+        init = init_ready.result()
+        clock.mark("compilation", "init")
+        state = jax.block_until_ready(init(key))
         clock.mark("build", "init")
         chunk = 0
         if lead:
@@ -293,9 +296,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 with open(seeds_path, "w", newline="") as f:
                     csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
         last_sat = None
-    eval_ready = _compile_ahead(compile_pool, evaluate, trainer.seed_params(state, 0),
-                                _eval_key(cfg.run.seed, 0))
-    clock.mark("build")
     chunk_ready.result()
     clock.mark("compilation", "chunk")
 

@@ -161,7 +161,9 @@ def test_run_logs_its_phases(full_run):
     assert last_row < t["total_s"]  # the final evaluation comes after the last row
     assert t["counts"]["compilations"] >= 3
     line = [ln for ln in se.splitlines() if ln.startswith("timings: ")]
-    assert len(line) == 1 and "compilation" in line[0] and "chunk" in line[0]
+    # (the programs compile in threads while the main one traces the next, so how long it waits
+    # for each, and whether the line names it, depends on the machine; the JSON has them all)
+    assert len(line) == 1 and "compilation" in line[0] and "tracing" in line[0]
 
 
 def test_phase_clock_partitions_the_wall_time():

@@ -115,6 +115,12 @@ class Trainer(NamedTuple):
         return self.transitions_per_chunk * self.action_repeat
 
 
+# init runs once per run: XLA's backend at optimization level 0 compiles it about 3x faster on
+# the CPU (the spacecraft's: 8 -> 3 CPU s; it is hundreds of small threefry kernels) and gives the
+# same network parameters (only the first observations' tube features differ, in their last bits).
+INIT_COMPILE = {"xla_backend_optimization_level": 0}
+
+
 def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
     """The devices of the "data" axis: the first `requested` (0: the most that divide `num_envs`
     and `batch_size`)."""
@@ -219,7 +225,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     abstract = jax.eval_shape(init_global, jax.random.PRNGKey(0))
     specs = _state_specs(abstract)
     shardings = jax.tree.map(lambda s: NamedSharding(mesh, s), specs)
-    init = jax.jit(init_global, out_shardings=shardings)
+    init = jax.jit(init_global, out_shardings=shardings, compiler_options=INIT_COMPILE)
 
     # ------------------------------------------------------------------ one update (local view)
 

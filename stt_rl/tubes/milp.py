@@ -14,6 +14,9 @@ The diagnosis of an infeasible MILP, in order: choices that no option can satisf
 disjunct or witness of a conjunct needs ``false``, or a literal at t = 0 the initial set
 violates: found by propagating the fixed binaries, no solve); then an elastic re-solve with one
 slack per top-level conjunct, which names the conjuncts that must give way and their windows.
+
+scipy.optimize is imported where a solve starts: its import costs ~1 s of every start-up, and a
+run on a saved tube (tube.path) never solves.
 """
 from __future__ import annotations
 
@@ -24,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import Bounds, LinearConstraint, milp
 
 from .basis import Basis
 from .constraints import Compiler, Geom
@@ -252,6 +254,7 @@ class Model:
         """Two phases: (1) the MILP for the margin alone (a max-min problem, which HiGHS solves
         fast), (2) with the binaries fixed, the LP for the full objective (margin, smoothness,
         width) keeping at least ``keep_margin`` of the phase-1 margin."""
+        from scipy.optimize import Bounds, LinearConstraint, milp  # noqa: PLC0415 (module doc)
         t0 = time.perf_counter()
         cons = [LinearConstraint(self.A, self.A_lb, self.A_ub)] if self.A.shape[0] else []
         opts = {"time_limit": float(time_limit), "mip_rel_gap": self.st.mip_gap,
@@ -328,6 +331,7 @@ def diagnose(model: Model, time_limit: float, forbid=()) -> Diagnosis:
     c = np.concatenate([np.zeros(model.nvar), np.ones(ng)])
     integ = np.concatenate([model.integrality, np.zeros(ng)])
     Acsr = A.tocsr()
+    from scipy.optimize import Bounds, LinearConstraint, milp  # noqa: PLC0415 (module doc)
     res = milp(c, integrality=integ, bounds=Bounds(lb, ub),
                constraints=[LinearConstraint(Acsr, model.A_lb, model.A_ub)],
                options={"time_limit": float(time_limit), "disp": False, "mip_rel_gap": 1e-2})
