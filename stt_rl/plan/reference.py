@@ -6,8 +6,13 @@
    seconds scores the signal so far -- executed past, window, optimistic future -- by the
    spec's smooth robustness, plus a pull of the window's end towards the warm start ``guess``
    (the centre of the dynamics-agnostic MILP tube, which settles the spec's logic: which goal,
-   which side of an obstacle, and when). Re-planning from the reached state makes it a closed
-   loop, so a swing-up and the balance after it come out of sampling.
+   which side of an obstacle, and when), and by the window's own robustness (the past taken
+   as satisfied: the spec so far is a minimum over time, blind to a window that stays above
+   the past's worst). Re-planning from the reached state makes it a closed loop, so a swing-up
+   and the balance after it come out of sampling.
+   **Joined**: each sampled plan is then tracked (Gauss-Newton iLQR) towards the smoothed warm
+   start from the step where it has joined it -- the sampler finds the branch the MILP does not
+   know (a swing-up), the MILP's path is calmer than the sampler's jitter after it.
 2. **Local, over the whole horizon** (``stt_rl.plan.ilqr``): iLQR-style iterations on the
    smooth robustness of the whole signal, the temperature annealed towards the monitor's
    max/min, raise the margin.
@@ -45,9 +50,10 @@ __all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales", "FAST_
 # iteration).
 FAST_COMPILE = {"xla_backend_optimization_level": 0}
 PLAN_COMPILE = FAST_COMPILE
-# MPPI too: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
-# 128 samples, CPU time) for 1.4 s more compile, but the changed rounding moves the sampled plans:
-# the cart-pole's fast swing-up got 0.064 instead of 0.168 of robustness (others gained a little).
+# MPPI not: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
+# 128 samples, CPU time) for 1.4 s more compile. Its rounding moves the sampled plans, which
+# once cost the cart-pole's fast swing-up 0.168 -> 0.064 of robustness; with the joined plans
+# and the window's own robustness in the objective it gets 0.175 (benchmarks/tube_time.py).
 SAMPLE_COMPILE = {}
 
 
@@ -82,8 +88,9 @@ class PlanSettings:
     """MPPI: weight of the window's own robustness (its past optimistic) beside the spec's
     robustness so far (0: the latter alone)."""
     join: float = 0.25
-    """After sampling, each sampled plan is tracked towards the warm start from the step where
-    it stays within this distance of it (in the state scales) to the end (0: not)."""
+    """After sampling, each sampled plan is tracked towards the warm start from the first step
+    within this distance of it (in the state scales, every tracked variable) after it was last
+    4 times as far (0: not)."""
     accept_share: float = 0.5
     """Tracking the warm start is enough when it keeps this share of the warm start's own
     robustness (the MILP centre's, dynamics ignored)."""
@@ -289,9 +296,10 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         sampled = [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
         cands += sampled
         if st.track_iterations > 0 and st.join > 0:
-            # Stage 1b: from each sampled plan, track the warm start from the time the plan has
-            # joined it for good (a swing-up found by sampling, then the MILP's calm path instead
-            # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals).
+            # Stage 1b: from each sampled plan, track the (smoothed) warm start from the time the
+            # plan has joined it (a swing-up found by sampling, then the MILP's calm path instead
+            # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals;
+            # cartpole_swingup_tour_30s: no plan at -0.052 without, 0.086 with).
             for _, Xc, Zc in sampled:
                 k = join_step(Xc)
                 if k is None:
@@ -302,9 +310,14 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                 Xj, Zj = np.asarray(Xj), np.asarray(Zj)
                 cands.append((judge(Xj), Xj, Zj))
     # The polish starts from the tracked plan when it was enough, else from every plan found
-    # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin).
+    # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)
+    # but a tracked plan far below every sampled one (a swing-up the tracking did not find; one
+    # a little below may still polish best: cartpole_upright_either_side's -0.26 -> 0.124).
     if st.refine_iterations > 0:
-        for _, Xc, Zc in list(cands):
+        worst = min(c[0] for c in sampled) - rs if sampling else -math.inf
+        for i, (r, Xc, Zc) in enumerate(list(cands)):
+            if i == 0 and st.track_iterations > 0 and r < worst:
+                continue
             Xp, Zp = polish(Xc, Zc)
             cands.append((judge(Xp), Xp, Zp))
     rho = np.asarray([c[0] for c in cands])
