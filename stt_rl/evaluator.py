@@ -19,7 +19,7 @@ import numpy as np
 from envs.base import state_indices
 from stt_rl import stl
 
-__all__ = ["make_evaluator", "rollout", "tube_inside", "input_ratio", "summarize", "num_steps",
+__all__ = ["make_evaluator", "TRAJECTORY_KEYS", "rollout", "tube_inside", "input_ratio", "summarize", "num_steps",
            "state_size"]
 
 
@@ -89,6 +89,10 @@ def input_ratio(input_set, inputs):
     hi = np.asarray(input_set.high, np.float32)
     mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
     return jnp.max(jnp.abs(inputs - mid) / half, axis=(-2, -1))
+
+
+# What ``make_evaluator(keep_trajectories=True)`` adds to the per-episode measures.
+TRAJECTORY_KEYS = ("states", "actions", "inputs", "rewards")
 
 
 def make_evaluator(env, policy: Callable, spec, tube=None, *, episodes: int = 1000,

@@ -38,7 +38,7 @@ from stt_rl import plot
 from stt_rl import task as task_mod
 from stt_rl import timings
 from stt_rl.evaluate import OneLineParser, evaluate_run
-from stt_rl.evaluator import summarize
+from stt_rl.evaluator import TRAJECTORY_KEYS, summarize
 
 __all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS",
            "TIMINGS_FILE"]
@@ -119,6 +119,12 @@ def _guard_note(m: dict, row: dict) -> str:
 def _eval_key(seed: int, env_steps: int):
     # From the step alone: the same evaluation whether the run was resumed or not.
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 0xE7A1), env_steps)
+
+
+def _measures(res: dict) -> dict:
+    """The per-episode measures of an evaluation's result, without its trajectories (they stay
+    on the device)."""
+    return {k: v for k, v in res.items() if k not in TRAJECTORY_KEYS}
 
 
 def _import_tensorboard():
@@ -235,7 +241,10 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     task = task_mod.build_task(cfg, run_dir if resume else None, clock.mark)
     cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
-    evaluate, _ = task_mod.build_evaluator(cfg, task, trainer)
+    # The evaluator keeps the trajectories when the final evaluation has as many rollouts: that
+    # one (stt_rl.evaluate) is then the same program, which the compile cache holds by then.
+    evaluate, _ = task_mod.build_evaluator(
+        cfg, task, trainer, keep_trajectories=cfg.run.eval_episodes == cfg.run.final_eval_episodes)
     os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
     if not resume and lead:
         with open(os.path.join(run_dir, "config.toml"), "w") as f:
@@ -331,8 +340,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 clock.mark("compilation", "evaluator")
                 eval_ready = None
             with clock.phase("evaluation", "evaluator"):
-                sums = [summarize(jax.device_get(evaluate(trainer.seed_params(state, s),
-                                                           _eval_key(cfg.run.seed, env_steps))))
+                sums = [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s),
+                                                                    _eval_key(cfg.run.seed, env_steps)))))
                         for s in range(trainer.num_seeds)]
             ev = {k: float(np.mean([s[k] for s in sums])) for k in
                   ("satisfaction", "robustness_mean", "robustness_min", "input_ratio_max")}
