@@ -136,6 +136,14 @@ class TubeConfig:
     """With ``plan``: let the tube out, time by time, to the room the spec leaves around the
     reference (wide in open space, narrow in a slot; ``stt_rl.plan.room``), certified again. false:
     one room everywhere, as narrow as the tightest moment."""
+    dwell: Optional[float] = None
+    """With ``plan``: plan the reference for a stronger spec -- every eventuality F[a,b] phi met
+    before the last ``dwell_slack`` share of its window and held ``dwell`` seconds
+    (``stt_rl.plan.dwell``) -- and certify the tube for the spec itself, so a policy that lags
+    the reference still meets the spec; where no plan meets the stronger spec, plan for the spec.
+    None: one env step; 0: off."""
+    dwell_slack: Optional[float] = None
+    """With ``dwell``: the share of each eventuality's window left free at its end (None: 0.5)."""
 
 
 @dataclass(frozen=True)
@@ -338,7 +346,8 @@ MOVED = {
 BOUNDS = {sec: {k: bound(v) for k, v in rules.items()} for sec, rules in {
     "env": {"dt": "> 0"},
     "spec": {"horizon": "> 0"},
-    "tube": {"input_fraction": "(0, 1]", "margin_share": "(0, 1)"},
+    "tube": {"input_fraction": "(0, 1]", "margin_share": "(0, 1)", "dwell": ">= 0",
+             "dwell_slack": "[0, 1)"},
     "reward": {"gains": "> 0", "funnel_gamma0": ">= 0", "funnel_rate": "> 0", "scale": "> 0"},
     "sac": {"num_envs": ">= 1", "batch_size": ">= 1", "updates_per_step": ">= 1",
             "hidden_sizes": ">= 1 nonempty", "learning_rate": "> 0", "gamma": "(0, 1]",

@@ -54,7 +54,8 @@ __all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config"
            "fresh_run_dir", "run_record", "save_run_tube", "use_compile_cache", "TUBE_FILE", "RUN_FILE",
            "USER_ERRORS", "error_line"]
 
-PLAN_KEYS = ("plan", "input_fraction", "margin_share", "widen")
+DWELL_SLACK = 0.5  # tube.dwell_slack's default: each eventuality met in the first half of its window
+PLAN_KEYS = ("plan", "input_fraction", "margin_share", "widen", "dwell", "dwell_slack")
 SYNTHESIS_KEYS = tuple(k for k in TubeConfig.__dataclass_fields__ if k not in ("path",) + PLAN_KEYS)
 # env.overrides that the run itself sets: a second place to give them would be ambiguous.
 _RUN_OWNED = {"tube": "the tube is [tube]", "reward_gains": "set reward.gains",
@@ -245,8 +246,10 @@ def tube_settings(cfg: Config, env_dt: float) -> dict:
 
 def plan_settings(cfg: Config) -> dict:
     """What the planned tube depends on besides the synthesis settings: tube.plan and its keys
-    (tube.widen only when on, so run directories from before it was a key still resume)."""
-    return {k: getattr(cfg.tube, k) for k in PLAN_KEYS if k != "widen" or cfg.tube.widen}
+    (tube.widen only when on, tube.dwell and dwell_slack only when set, so run directories from
+    before they were keys still resume)."""
+    return {k: getattr(cfg.tube, k) for k in PLAN_KEYS
+            if (k != "widen" or cfg.tube.widen) and getattr(cfg.tube, k) is not None}
 
 
 def tube_of(cfg: Config, spec, env_dt: float, env_cfg=None):
@@ -289,9 +292,18 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
     bare = envs.dynamics(cfg.env.name, backend, _config=env_cfg)
     milp = {k: v for k, v in kw.items() if k not in ("shape", "variables", "until")}
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
-    return plan.plan_tube(spec, bare, shape=kw.get("shape", "rect"), variables=kw.get("variables"),
-                          settings=settings, until=kw.get("until", "paper"),
-                          margin_share=float(cfg.tube.margin_share), milp=milp, widen=bool(cfg.tube.widen))
+    until = kw.get("until", "paper")
+
+    def plan_for(s):
+        return plan.plan_tube(s, bare, shape=kw.get("shape", "rect"), variables=kw.get("variables"),
+                              settings=settings, until=until, margin_share=float(cfg.tube.margin_share),
+                              milp=milp, widen=bool(cfg.tube.widen))
+
+    seconds = float(env_cfg.dt) if cfg.tube.dwell is None else float(cfg.tube.dwell)
+    if seconds <= 0:
+        return plan_for(spec)
+    slack = DWELL_SLACK if cfg.tube.dwell_slack is None else float(cfg.tube.dwell_slack)
+    return plan.plan_with_dwell(plan_for, spec, seconds, slack, float(env_cfg.dt), until)
 
 
 def run_record(cfg: Config, spec, env_dt: float) -> dict:

@@ -44,12 +44,11 @@ def _config(tmp_path, formula="F[1.5,2] (w3 >= 2.0) & G[0,2] (abs(w1) <= 0.5)"):
 
 
 def test_plan_writes_the_planned_tube_with_its_reference_and_figure(tmp_path, capsys):
-    # Planned for the dwell version (w3 >= 2 on two samples within [1.5, 1.65] s), certified for
-    # the spec itself.
+    # Planned, by default (tube.dwell: one env step of 0.1 s, dwell_slack 0.5), for the dwell
+    # version (w3 >= 2 on two samples within [1.5, 1.65] s), certified for the spec itself.
     cfg = _config(tmp_path)
     out, fig = tmp_path / "t.json", tmp_path / "t.png"
-    assert main(["plan", str(cfg), "-o", str(out), "--plot", str(fig), "--set", "margin_share=0.4",
-                 "--dwell", "0.1", "--slack", "0.5"]) == 0
+    assert main(["plan", str(cfg), "-o", str(out), "--plot", str(fig), "--set", "margin_share=0.4"]) == 0
     text = capsys.readouterr().out
     assert "reference: robustness" in text and "peak input" in text and "certified margin" in text
     tube = tubes.load(out)
@@ -78,19 +77,28 @@ def test_plan_names_what_the_system_cannot_meet(tmp_path, capsys):
     out = tmp_path / "t.json"
     assert main(["plan", str(cfg), "-o", str(out), "--dwell", "0.05"]) == 2
     note, err = capsys.readouterr().err.split("\n", 1)
-    assert note.startswith("note: no plan meets the spec with a dwell of 0.05 s")
+    assert note.startswith("note: no plan meets the spec with each eventuality held 0.05 s")
     assert err.startswith("error: ") and str(cfg) in err
     assert "window [1.9, 2] s" in err and "best robustness" in err
     assert not out.exists()
+
+
+def test_plan_without_dwell_plans_for_the_spec_alone(tmp_path):
+    # --dwell 0 turns the dwell off: the reference is planned for the spec itself.
+    cfg = _config(tmp_path)
+    out = tmp_path / "t.json"
+    assert main(["plan", str(cfg), "-o", str(out), "--dwell", "0"]) == 0
+    tube = tubes.load(out)
+    assert "dwell" not in tube.meta["plan"] and tube.margin > 0
 
 
 @pytest.mark.parametrize("args, words", [
     (["--set", "margin_sharee=0.2"], ["margin_sharee"]),
     (["--set", "margin_share"], ["--set margin_share", "KEY=VALUE"]),
     (["--set", "run.seed=x"], ["run.seed"]),
-    (["--slack", "0.5"], ["--slack", "--dwell"]),
     (["--dwell", "0.1", "--slack", "1"], ["--slack 1", "[0, 1)"]),
-    (["--dwell", "-1"], ["--dwell", "positive"]),
+    (["--dwell", "-1"], ["--dwell", ">= 0"]),
+    (["--set", "dwell_slack=1.5"], ["tube.dwell_slack", "[0, 1)"]),
 ])
 def test_plan_bad_settings_are_one_line_errors(tmp_path, capsys, args, words):
     cfg = _config(tmp_path)
@@ -207,3 +215,12 @@ def test_dwell_holds_each_eventuality_on_consecutive_samples():
         dwell(f, 0.0)
     with pytest.raises(ValueError, match="slack"):
         dwell(f, 0.1, 1.0)
+
+
+def test_dwell_slack_leaves_nested_eventualities_their_window():
+    from stt_rl import stl
+    from stt_rl.plan.dwell import dwell
+    f = stl.parse("G[0,10] F[0,4] (x >= 1) & F[2,6] (x <= 0)", variables=("x",))
+    g = str(dwell(f, 0.5, 0.5))
+    assert "G[0,10] F[0,3.5] G[0,0.5] (x >= 1)" in g  # the recurrence keeps its period
+    assert "F[2,3.5] G[0,0.5] (x <= 0)" in g          # the top-level one: the first half

@@ -30,22 +30,14 @@ from stt_rl.stl.formula import And, Always, Eventually, Release, Until, nnf
 from stt_rl.tubes.synthesize import synthesize
 
 from . import room
+from .dwell import plan_with_dwell
+from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import PlanSettings, Reference, plan_reference
 from .system import System, input_ratio, system_of
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
-           "System", "PlanInfeasibleError", "warm_start"]
-
-
-class PlanInfeasibleError(ValueError):
-    """No plan within the input limits satisfies the spec: ``culprits`` lists (sub-formula,
-    window (a, b) in seconds, its robustness on the best plan)."""
-
-    def __init__(self, message: str, culprits=(), best: float = float("nan")):
-        super().__init__(message)
-        self.culprits = list(culprits)
-        self.best = best
+           "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
 
 
 def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:

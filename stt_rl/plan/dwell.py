@@ -12,46 +12,59 @@ the window, so a policy that lags it still meets the spec itself.
 
 ``dwell`` rewrites the formula in negation normal form: every F[a,b] phi with b - a >= delta
 becomes F[a, max(a, b - slack (b - a) - delta)] G[0, delta] phi (windows shorter than delta are
-kept). The result implies the original (at every t its robustness is no larger), so a tube
+kept); the slack only shrinks eventualities outside every other temporal operator (in G F it
+would halve each visit's period), nested ones are held ``delta``. The result implies the original (at every t its robustness is no larger), so a tube
 certified for it satisfies the original; the caller certifies the tube for the original spec
 again with ``tubes.verify``.
 """
 from __future__ import annotations
 
 import dataclasses
+import sys
+from typing import Callable
 
+import numpy as np
+
+from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import Always, And, Eventually, Not, Or, Release, Until, is_atom, nnf
+from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
+from stt_rl.tubes.verify import verify
 
-__all__ = ["dwell", "dwell_spec"]
+from .errors import PlanInfeasibleError
+
+__all__ = ["dwell", "dwell_spec", "plan_with_dwell"]
 
 
 def dwell(formula, delta: float, slack: float = 0.0):
     """``formula`` with each eventuality F[a,b] phi (negation normal form) that spans at least
     ``delta`` seconds made F[a, max(a, b - slack (b - a) - delta)] G[0, delta] phi (module doc);
-    ``slack`` in [0, 1)."""
+    ``slack`` in [0, 1), applied only to eventualities outside every other temporal operator
+    (nested ones, as in G F, are held ``delta`` in their whole window)."""
     if not delta > 0:
         raise ValueError(f"dwell: delta must be positive, got {delta!r}")
     if not 0.0 <= slack < 1.0:
         raise ValueError(f"dwell: slack must be in [0, 1), got {slack!r}")
 
-    def walk(f):
+    def walk(f, top: bool):
+        # `top`: not in the scope of another temporal operator. Only there does the window shrink
+        # by `slack`: under G (a recurrence, G F) it would halve the period of every visit.
         if is_atom(f) or isinstance(f, Not):  # in negation normal form, Not wraps only atoms
             return f
         if isinstance(f, (And, Or)):
-            return type(f)(tuple(walk(a) for a in f.args))
+            return type(f)(tuple(walk(a, top) for a in f.args))
         if isinstance(f, Eventually):
-            arg = walk(f.arg)
+            arg = walk(f.arg, False)
             if f.b - f.a >= delta - 1e-9:
-                end = round(f.b - slack * (f.b - f.a) - delta, 9)
+                end = round(f.b - (slack if top else 0.0) * (f.b - f.a) - delta, 9)
                 return Eventually(f.a, max(f.a, end), Always(0.0, delta, arg))
             return Eventually(f.a, f.b, arg)
         if isinstance(f, Always):
-            return Always(f.a, f.b, walk(f.arg))
+            return Always(f.a, f.b, walk(f.arg, False))
         if isinstance(f, (Until, Release)):
-            return type(f)(f.a, f.b, walk(f.lhs), walk(f.rhs))
+            return type(f)(f.a, f.b, walk(f.lhs, False), walk(f.rhs, False))
         return f  # true, false
 
-    g = walk(nnf(formula))
+    g = walk(nnf(formula), True)
     if getattr(formula, "signal_variables", None) is not None:
         g = g.with_variables(formula.signal_variables)
     return g
@@ -63,3 +76,37 @@ def dwell_spec(spec, delta: float, slack: float = 0.0):
     f = dwell(spec.formula, delta, slack)
     return dataclasses.replace(spec, formula=f, text=f"{f}  (dwell {delta:g} s, slack {slack:g}, of: "
                                                       f"{spec.text or spec.formula})")
+
+
+def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: float,
+                    until: str = "paper", note=None):
+    """The tube ``plan_for(dwell_spec(spec, seconds, slack))`` (a planned Tube), certified by
+    ``tubes.verify`` for `spec` itself -- its margin and meta those for `spec`, the stronger
+    spec's in ``meta["plan"]["dwell"]` -- or, where no plan meets the stronger spec (a plan or
+    MILP error), ``plan_for(spec)`` after a line to `note` (default: stderr). `dt`: the
+    reference's sampling period, for its robustness on `spec`."""
+    strong = dwell_spec(spec, seconds, slack)
+    if str(strong.formula) == str(nnf(spec.formula)):  # no eventuality to strengthen
+        return plan_for(spec)
+    try:
+        tube = plan_for(strong)
+    except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
+        why = f"best robustness {e.best:.4g}" if isinstance(e, PlanInfeasibleError) else str(e).splitlines()[0]
+        print(f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
+              f"{slack:g} of its window ({why}); planning for the spec itself", file=note or sys.stderr)
+        return plan_for(spec)
+    margin = float(verify(tube, spec))
+    if not margin > 0:  # cannot happen for a sound verify: the stronger spec implies the spec
+        raise PlanInfeasibleError(f"the tube planned with a dwell is not certified for the spec "
+                                  f"(margin {margin:.4g})", (), float("nan"))
+    meta = dict(tube.meta)
+    meta["spec"] = {**meta.get("spec", {}), "text": spec.text or str(spec.formula), "formula": str(spec.formula)}
+    ref = dict(meta["reference"])
+    meta["plan"] = {**meta["plan"], "dwell": {"seconds": seconds, "slack": slack, "planned_for": str(strong.formula),
+                                              "margin_planned_for": tube.margin,
+                                              "reference_robustness_planned_for": ref["robustness"]}}
+    names = list(ref["state_names"])
+    x = np.asarray(ref["states"], np.float32)[:, [names.index(v) for v in spec.variables]]
+    ref["robustness"] = float(monitor(spec.formula, x, float(dt), variables=tuple(spec.variables), until=until))
+    meta["reference"] = ref
+    return tube.with_margin(margin, meta)

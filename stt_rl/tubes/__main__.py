@@ -12,11 +12,13 @@ plan makes the tube a training run of CONFIG would plan for its system (``stt_rl
 a reference within tube.input_fraction of the input set, a certified tube around it), whatever
 its tube.path says, so that the config can then load the file (tube.path) instead of planning at
 every run. Its --set KEY=VALUE is a config override: a [tube] key (margin_share=0.2) or
-section.key (run.seed=1, the planner's seed). --dwell S plans the reference for the spec with
-every eventuality held for S seconds and, with --slack F, met before the last share F of its
-window (``stt_rl.plan.dwell``: F[a,b] phi -> F[a, b - F (b - a) - S] G[0,S] phi), so that it does
-not touch a goal at one sample, just in time; the tube is certified for the spec itself. Where no
-plan meets the stronger version, the spec itself is planned for (a note says so).
+section.key (run.seed=1, the planner's seed). As in training (tube.dwell, tube.dwell_slack) the
+reference is planned for the spec with every eventuality held for S seconds (default one env
+step) and met before the last share F (default 0.5) of its window (``stt_rl.plan.dwell``:
+F[a,b] phi -> F[a, b - F (b - a) - S] G[0,S] phi), so that it does not touch a goal at one
+sample, just in time; the tube is certified for the spec itself. Where no plan meets the
+stronger version, the spec itself is planned for (a note says so). --dwell S and --slack F set
+the two (--dwell 0: plan for the spec alone).
 
 Exit status: 0 on success (verify: the tube is valid), 1 when verify finds the tube not valid,
 2 on an error: one line on stderr naming the file and key, or the option, and what was expected.
@@ -37,7 +39,6 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-import numpy as np
 
 from stt_rl.stl.errors import SpecError
 
@@ -113,10 +114,12 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a config override: a [tube] key, or section.key (run.seed=1)")
     q.add_argument("--plot", help="also write a figure (the tube, the reference and its input)")
-    q.add_argument("--dwell", type=_positive, metavar="S",
-                   help="plan for every eventuality held S seconds (e.g. one env step); certify for the spec")
-    q.add_argument("--slack", type=float, default=0.0, metavar="F",
-                   help="with --dwell: plan for every eventuality met before the last share F of its window")
+    q.add_argument("--dwell", type=float, default=None, metavar="S",
+                   help="plan for every eventuality held S seconds (tube.dwell; default one env step, "
+                        "0: off); the tube is certified for the spec")
+    q.add_argument("--slack", type=float, default=None, metavar="F",
+                   help="plan for every eventuality met before the last share F of its window "
+                        "(tube.dwell_slack; default 0.5)")
     v = sub.add_parser("verify", help="certified margin of a tube for a spec")
     v.add_argument("tube")
     v.add_argument("spec", metavar="FILE", help="spec file or training config")
@@ -229,14 +232,16 @@ def _synth(a) -> int:
 
 
 def _plan(a) -> int:
-    from stt_rl import plan, task  # the run's assembly and the planner: only for plan
+    from stt_rl import task  # the run's assembly and the planner: only for plan
 
     _check_out(a.out, "-o")
     if a.plot:
         _check_out(a.plot, "--plot", figure=True)
-    if not 0.0 <= a.slack < 1.0 or (a.slack and not a.dwell):
-        raise CliError(f"--slack {a.slack:g}: expected a share in [0, 1), with --dwell")
-    overrides = []
+    if a.dwell is not None and not (math.isfinite(a.dwell) and a.dwell >= 0):
+        raise CliError(f"--dwell {a.dwell:g}: expected seconds >= 0 (0: off)")
+    if a.slack is not None and not 0.0 <= a.slack < 1.0:
+        raise CliError(f"--slack {a.slack:g}: expected a share in [0, 1)")
+    overrides = [f"tube.{k}={v!r}" for k, v in (("dwell", a.dwell), ("dwell_slack", a.slack)) if v is not None]
     for item in a.set:
         key, eq, val = item.partition("=")
         key = key.strip().replace("-", "_")
@@ -250,16 +255,7 @@ def _plan(a) -> int:
         cfg = dataclasses.replace(cfg, tube=dataclasses.replace(cfg.tube, path=None, plan=True))
         spec = task.spec_of(cfg)
         env_cfg = task.env_config(cfg, spec)
-        tube = None
-        if a.dwell:
-            try:
-                tube = _dwelled(task, cfg, spec, env_cfg, a.dwell, a.slack)
-            except (plan.PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
-                why = f"best robustness {e.best:.4g}" if isinstance(e, plan.PlanInfeasibleError) else str(e).splitlines()[0]
-                print(f"note: no plan meets the spec with a dwell of {a.dwell:g} s and slack {a.slack:g} "
-                      f"({why}); planning for the spec itself", file=sys.stderr)
-        if tube is None:
-            tube = task.tube_of(cfg, spec, env_cfg.dt, env_cfg)
+        tube = task.tube_of(cfg, spec, env_cfg.dt, env_cfg)
     except task.USER_ERRORS as e:
         raise CliError(f"{a.config}: {task.error_line(e)}") from None
     dt_total = time.perf_counter() - t0
@@ -274,34 +270,6 @@ def _plan(a) -> int:
         _figure(tube, spec, a.plot, "--plot")
         print(f"figure: {a.plot}")
     return 0
-
-
-def _dwelled(task, cfg, spec, env_cfg, seconds: float, slack: float):
-    """The tube planned for ``plan.dwell.dwell_spec(spec, seconds, slack)``, certified for ``spec``."""
-    from stt_rl import plan
-    from stt_rl.plan.dwell import dwell_spec
-    from stt_rl.stl import robustness
-
-    from .verify import verify
-
-    strong = dwell_spec(spec, seconds, slack)
-    tube = task.tube_of(cfg, strong, env_cfg.dt, env_cfg)
-    margin = float(verify(tube, spec))
-    if not margin > 0:  # cannot happen for a sound verify (the dwell version implies the spec)
-        raise plan.PlanInfeasibleError(f"the tube planned with a dwell is not certified for the spec "
-                                       f"(margin {margin:.4g})", (), float("nan"))
-    meta = dict(tube.meta)
-    meta["spec"] = {**meta["spec"], "text": spec.text or str(spec.formula), "formula": str(spec.formula)}
-    meta["plan"] = {**meta["plan"], "dwell": {"seconds": seconds, "slack": slack, "planned_for": str(strong.formula),
-                                              "margin_planned_for": tube.margin,
-                                              "reference_robustness_planned_for": meta["reference"]["robustness"]}}
-    ref = np.asarray(meta["reference"]["states"], np.float32)
-    names = list(meta["reference"]["state_names"])
-    x = ref[:, [names.index(v) for v in spec.variables]]
-    rho = float(robustness(spec.formula, x, float(env_cfg.dt), variables=tuple(spec.variables),
-                           until=meta.get("until", "paper")))
-    meta["reference"] = {**meta["reference"], "robustness": rho}
-    return tube.with_margin(margin, meta)
 
 
 def _tube_for(a, src):
