@@ -8,6 +8,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
+import scipy.optimize
 from scipy.optimize import OptimizeResult
 
 from stt_rl.stl import SpecError, spec_from_dict
@@ -191,8 +192,8 @@ def test_until_contradiction_without_initial_set_is_named_by_the_elastic_solve()
     assert "timed out" not in str(e.value)
 
 
-def _elastic_status(monkeypatch, status):
-    from scipy.optimize import milp as real
+def _elastic_status(monkeypatch, status, real=scipy.optimize.milp):
+    # `real`: bound when the module loads, before any test patches scipy.optimize.milp
     calls = []
 
     def fake(c, **kw):
@@ -200,7 +201,7 @@ def _elastic_status(monkeypatch, status):
         if len(calls) == 1:
             return real(c, **kw)
         return OptimizeResult(x=None, status=status, success=False, fun=None, message="")
-    monkeypatch.setattr(milp_mod, "milp", fake)
+    monkeypatch.setattr("scipy.optimize.milp", fake)  # the solve imports it when it starts
 
 
 def test_diagnosis_says_timed_out_only_when_it_did(monkeypatch):

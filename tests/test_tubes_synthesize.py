@@ -126,13 +126,11 @@ def test_region_over_unknown_variable():
 
 
 def test_timeout_error(monkeypatch):
-    import sys
-    S = sys.modules["stt_rl.tubes.milp"]
     from scipy.optimize import OptimizeResult
 
     def fake(*a, **k):
         return OptimizeResult(x=None, status=1, success=False, fun=None, message="time limit")
-    monkeypatch.setattr(S, "milp", fake)
+    monkeypatch.setattr("scipy.optimize.milp", fake)  # the solve imports it when it starts
     spec = _spec("G[0,10] in(W)", {"W": W}, INIT)
     with pytest.raises(TubeTimeoutError, match="time_limit=0.5"):
         synthesize(spec, time_limit=0.5)
