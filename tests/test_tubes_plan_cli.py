@@ -217,10 +217,10 @@ def test_dwell_holds_each_eventuality_on_consecutive_samples():
         dwell(f, 0.1, 1.0)
 
 
-def test_dwell_slack_leaves_nested_eventualities_their_window():
+def test_dwell_rewrites_top_level_eventualities_only():
     from stt_rl import stl
     from stt_rl.plan.dwell import dwell
     f = stl.parse("G[0,10] F[0,4] (x >= 1) & F[2,6] (x <= 0)", variables=("x",))
     g = str(dwell(f, 0.5, 0.5))
-    assert "G[0,10] F[0,3.5] G[0,0.5] (x >= 1)" in g  # the recurrence keeps its period
-    assert "F[2,3.5] G[0,0.5] (x <= 0)" in g          # the top-level one: the first half
+    assert "G[0,10] F[0,4] (x >= 1)" in g        # the recurrence is kept
+    assert "F[2,3.5] G[0,0.5] (x <= 0)" in g     # the top-level one: the first half, held

@@ -12,8 +12,10 @@ the window, so a policy that lags it still meets the spec itself.
 
 ``dwell`` rewrites the formula in negation normal form: every F[a,b] phi with b - a >= delta
 becomes F[a, max(a, b - slack (b - a) - delta)] G[0, delta] phi (windows shorter than delta are
-kept); the slack only shrinks eventualities outside every other temporal operator (in G F it
-would halve each visit's period), nested ones are held ``delta``. The result implies the original (at every t its robustness is no larger), so a tube
+kept). Only eventualities outside every other temporal operator are rewritten (reached
+through conjunctions and disjunctions of the negation normal form): in G F the stronger version
+asks for a visit every period, and on the suite's G F specs it cost most of the planned margin.
+The result implies the original (at every t its robustness is no larger), so a tube
 certified for it satisfies the original; the caller certifies the tube for the original spec
 again with ``tubes.verify``.
 """
@@ -26,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from stt_rl.stl import robustness as monitor
-from stt_rl.stl.formula import Always, And, Eventually, Not, Or, Release, Until, is_atom, nnf
+from stt_rl.stl.formula import Always, And, Eventually, Or, nnf
 from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
 from stt_rl.tubes.verify import verify
 
@@ -37,34 +39,25 @@ __all__ = ["dwell", "dwell_spec", "plan_with_dwell"]
 
 def dwell(formula, delta: float, slack: float = 0.0):
     """``formula`` with each eventuality F[a,b] phi (negation normal form) that spans at least
-    ``delta`` seconds made F[a, max(a, b - slack (b - a) - delta)] G[0, delta] phi (module doc);
-    ``slack`` in [0, 1), applied only to eventualities outside every other temporal operator
-    (nested ones, as in G F, are held ``delta`` in their whole window)."""
+    ``delta`` seconds made F[a, max(a, b - slack (b - a) - delta)] G[0, delta] phi (module doc),
+    outside every other temporal operator (nested ones, as in G F, are kept); ``slack`` in [0, 1)."""
     if not delta > 0:
         raise ValueError(f"dwell: delta must be positive, got {delta!r}")
     if not 0.0 <= slack < 1.0:
         raise ValueError(f"dwell: slack must be in [0, 1), got {slack!r}")
 
-    def walk(f, top: bool):
-        # `top`: not in the scope of another temporal operator. Only there does the window shrink
-        # by `slack`: under G (a recurrence, G F) it would halve the period of every visit.
-        if is_atom(f) or isinstance(f, Not):  # in negation normal form, Not wraps only atoms
-            return f
+    def walk(f):
+        # Only eventualities outside every other temporal operator: under G (a recurrence, G F)
+        # the stronger version asks for a visit every period, and on the spec suite's G F specs it
+        # cost most of the planned margin (a shuttle's 0.031 -> 0.005) for nothing to gain.
         if isinstance(f, (And, Or)):
-            return type(f)(tuple(walk(a, top) for a in f.args))
-        if isinstance(f, Eventually):
-            arg = walk(f.arg, False)
-            if f.b - f.a >= delta - 1e-9:
-                end = round(f.b - (slack if top else 0.0) * (f.b - f.a) - delta, 9)
-                return Eventually(f.a, max(f.a, end), Always(0.0, delta, arg))
-            return Eventually(f.a, f.b, arg)
-        if isinstance(f, Always):
-            return Always(f.a, f.b, walk(f.arg, False))
-        if isinstance(f, (Until, Release)):
-            return type(f)(f.a, f.b, walk(f.lhs, False), walk(f.rhs, False))
-        return f  # true, false
+            return type(f)(tuple(walk(a) for a in f.args))
+        if isinstance(f, Eventually) and f.b - f.a >= delta - 1e-9:
+            end = round(f.b - slack * (f.b - f.a) - delta, 9)
+            return Eventually(f.a, max(f.a, end), Always(0.0, delta, f.arg))
+        return f  # an atom, a temporal operator's scope, true, false
 
-    g = walk(nnf(formula), True)
+    g = walk(nnf(formula))
     if getattr(formula, "signal_variables", None) is not None:
         g = g.with_variables(formula.signal_variables)
     return g
