@@ -18,6 +18,7 @@ import numpy as np
 
 from envs.base import state_indices
 from stt_rl import stl
+from stt_rl.xla import compile_options
 
 __all__ = ["make_evaluator", "TRAJECTORY_KEYS", "rollout", "tube_inside", "input_ratio", "summarize", "num_steps",
            "state_size"]
@@ -134,7 +135,7 @@ def make_evaluator(env, policy: Callable, spec, tube=None, *, episodes: int = 10
             out.update(tr)
         return out
 
-    return jax.jit(evaluate), np.asarray(times)
+    return jax.jit(evaluate, compiler_options=compile_options("evaluator", jax.default_backend())), np.asarray(times)
 
 
 def summarize(res: dict) -> dict:

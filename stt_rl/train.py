@@ -259,14 +259,17 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     clock.mark("build")
 
     # Start-up: the programs are traced and lowered here, one after the other (Python, under the
-    # GIL), then XLA compiles them side by side in threads (its compilation releases the GIL).
-    # Tracing in a thread instead would hold up this one's own small eager ops meanwhile.
-    compile_pool = ThreadPoolExecutor(3, thread_name_prefix="stt-rl-compile")
+    # GIL), then XLA compiles them two at a time in threads (its compilation releases the GIL):
+    # the chunk beside init, then the evaluator. Tracing in a thread instead would hold up this
+    # one's own small eager ops; three compilations at once on the 2-core CPU took the spacecraft
+    # 31.1 s to 100% against 24.7 s two at a time (median of 3 seeds each, idle).
+    compile_pool = ThreadPoolExecutor(2, thread_name_prefix="stt-rl-compile")
     key = jax.random.PRNGKey(cfg.run.seed)
     abstract = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
                             jax.eval_shape(trainer.init, key), trainer.state_shardings)
-    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
+    # The chunk first: its compilation is the longest, and the others fit beside it.
     chunk_ready = compile_pool.submit(trainer.train_chunk.lower(abstract).compile)
+    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
     # The evaluator's parameters: one seed's actor, laid out as the state's (replicated).
     params = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape[1:], a.dtype, sharding=sh),
                           abstract.actor_params, trainer.state_shardings.actor_params)

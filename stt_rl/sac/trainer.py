@@ -41,6 +41,8 @@ import optax
 from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from stt_rl.xla import compile_options
+
 from . import buffer as rb
 from .features import make_features
 from .networks import Actor, TwinCritic, squashed_sample
@@ -113,12 +115,6 @@ class Trainer(NamedTuple):
     def env_steps_per_chunk(self) -> int:
         """Env steps (of dt) per chunk: transitions times the action repeat."""
         return self.transitions_per_chunk * self.action_repeat
-
-
-# init runs once per run: XLA's backend at optimization level 0 compiles it about 3x faster on
-# the CPU (the spacecraft's: 8 -> 3 CPU s; it is hundreds of small threefry kernels) and gives the
-# same network parameters (only the first observations' tube features differ, in their last bits).
-INIT_COMPILE = {"xla_backend_optimization_level": 0}
 
 
 def choose_devices(num_envs: int, batch_size: int, requested: int = 0):
@@ -225,7 +221,8 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     abstract = jax.eval_shape(init_global, jax.random.PRNGKey(0))
     specs = _state_specs(abstract)
     shardings = jax.tree.map(lambda s: NamedSharding(mesh, s), specs)
-    init = jax.jit(init_global, out_shardings=shardings, compiler_options=INIT_COMPILE)
+    platform = devices[0].platform
+    init = jax.jit(init_global, out_shardings=shardings, compiler_options=compile_options("init", platform))
 
     # ------------------------------------------------------------------ one update (local view)
 
@@ -328,7 +325,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     sharded = jax.shard_map(
         chunk_local, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()), check_vma=False
     )
-    train_chunk = jax.jit(sharded, donate_argnums=0)
+    train_chunk = jax.jit(sharded, donate_argnums=0, compiler_options=compile_options("chunk", platform))
 
     return Trainer(
         init=init, train_chunk=train_chunk, chunk_iterations=K, config=cfg, env=env, mesh=mesh,

@@ -1,0 +1,31 @@
+"""XLA compile options per program of a run, by platform.
+
+On the CPU, XLA's backend optimization level trades compile time for run time, and the run's
+three programs sit at different points of that trade (measured on the idle 2-core CPU, the
+spacecraft and turtlebot case configs):
+
+- init runs once: level 0 compiles it ~3x faster (8 -> 3 CPU s), the same network parameters;
+- the training chunk: level 1 compiles it in 15% less CPU time (17.0 -> 14.4 s, 13.9 -> 12.0 s)
+  and runs as fast, with bit-identical training states after two chunks;
+- the evaluator: level 1, 1-1.6 CPU s less, the same run time and the same results (level 0
+  runs it 3-5x slower).
+
+Other platforms keep XLA's defaults (nothing measured there).
+"""
+from __future__ import annotations
+
+__all__ = ["CPU_OPTIONS", "compile_options"]
+
+CPU_OPTIONS = {
+    "init": {"xla_backend_optimization_level": 0},
+    "chunk": {"xla_backend_optimization_level": 1},
+    "evaluator": {"xla_backend_optimization_level": 1},
+}
+
+
+def compile_options(program: str, platform: str) -> dict | None:
+    """The ``jax.jit(compiler_options=...)`` of `program` ("init", "chunk", "evaluator") on
+    `platform` ("cpu", "gpu", ...): None where XLA's defaults stand."""
+    if program not in CPU_OPTIONS:
+        raise ValueError(f"compile_options: unknown program {program!r}; one of {sorted(CPU_OPTIONS)}")
+    return dict(CPU_OPTIONS[program]) if platform == "cpu" else None
