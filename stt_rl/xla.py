@@ -11,10 +11,17 @@ spacecraft and turtlebot case configs):
   runs it 3-5x slower).
 
 Other platforms keep XLA's defaults (nothing measured there).
+
+``on_host()`` runs the enclosed programs on the host's CPU where the default backend is an
+accelerator: the tube planner's programs are sequential loops of tiny operations (an iLQR
+iteration is a few milliseconds of small matrix work), which a GPU runs one kernel launch at a
+time and compiles slower.
 """
 from __future__ import annotations
 
-__all__ = ["CPU_OPTIONS", "compile_options"]
+import contextlib
+
+__all__ = ["CPU_OPTIONS", "compile_options", "on_host"]
 
 CPU_OPTIONS = {
     "init": {"xla_backend_optimization_level": 0},
@@ -29,3 +36,22 @@ def compile_options(program: str, platform: str) -> dict | None:
     if program not in CPU_OPTIONS:
         raise ValueError(f"compile_options: unknown program {program!r}; one of {sorted(CPU_OPTIONS)}")
     return dict(CPU_OPTIONS[program]) if platform == "cpu" else None
+
+
+@contextlib.contextmanager
+def on_host():
+    """Within it, jax places computations on the host's CPU where the default backend is an
+    accelerator (a GPU); a no-op on the CPU, or where jax was started without its CPU platform
+    (``JAX_PLATFORMS=cuda``). Arrays made within stay on the CPU: hand them on as numpy."""
+    import jax
+
+    if jax.default_backend() == "cpu":
+        yield
+        return
+    try:
+        cpu = jax.devices("cpu")[0]
+    except RuntimeError:
+        yield
+        return
+    with jax.default_device(cpu):
+        yield

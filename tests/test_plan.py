@@ -75,6 +75,8 @@ def _spec(text, variables, horizon, initial, regions=None):
 def _check(tube, spec, env, fraction):
     ref = tube.meta["reference"]
     assert tube.margin > 0
+    # planned on the host's CPU (stt_rl.xla.on_host), handed back on the default device
+    assert all(c.devices() == {jax.devices()[0]} for c in tube.coefs)
     assert tubes.verify(tube, spec) == pytest.approx(tube.margin, abs=1e-6)
     X = np.asarray(ref["states"], np.float32)
     U = np.asarray(ref["inputs"], np.float32)

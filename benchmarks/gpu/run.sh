@@ -13,6 +13,10 @@
 #               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       suite:  the spec suite (benchmarks/spec_suite), seeds 0-2 vmapped per spec, JOBS specs at
 #               a time on the one GPU (default 18: all at once), BUDGET seconds a run (default 400)
+#       suites: several spec-suite runs at once on the one GPU, SUITES (';'-separated TAG|ONLY|OVERRIDES:
+#               a results tag, a comma-separated spec list or "all", space-separated overrides), seeds
+#               0-2 vmapped, all specs of all entries at once, BUDGET seconds a run (default 400);
+#               spec_suite_TAG_gpu.json (+ .md) per entry
 #       grid:   CONFIGS (space-separated config/spec files) x VARIANTS (';'-separated override lists,
 #               "-" for none), all at once on the one GPU, SEEDS (default 3) seeds vmapped each,
 #               BUDGET seconds a run (default 300); every run's metrics.csv and log tail in OUT_DIR/grid.tgz
@@ -32,6 +36,19 @@ case "$phase" in
 suite)
     timeout 590 python3 -m benchmarks.spec_suite --vmap-seeds --jobs "${JOBS:-18}" --budget-s "${BUDGET:-400}" \
         --final-eval-grace-s 60 "${common[@]}" --runs-dir /tmp/spec_suite --out "$out/spec_suite_gpu.json" 2>&1 | tee -a "$log"
+    ;;
+suites)
+    IFS=';' read -ra entries <<<"${SUITES:?SUITES: TAG|ONLY|OVERRIDES entries}"
+    for e in "${entries[@]}"; do
+        IFS='|' read -r tag only ovs <<<"$e"
+        args=(); [ "$only" != all ] && args+=(--only "$only")
+        for o in $ovs; do args+=(--override "$o"); done
+        timeout "${SUITES_TIMEOUT:-590}" python3 -m benchmarks.spec_suite --vmap-seeds --jobs 18 --budget-s "${BUDGET:-400}" \
+            --final-eval-grace-s "${GRACE:-40}" "${common[@]}" "${args[@]}" --runs-dir "/tmp/suite_$tag" \
+            --out "$out/spec_suite_${tag}_gpu.json" >"$out/log_suite_$tag.txt" 2>&1 &
+    done
+    wait
+    cat "$out"/log_suite_*.txt >>"$log"
     ;;
 tts)
     timeout 560 python3 benchmarks/time_to_satisfaction.py \

@@ -28,6 +28,7 @@ import numpy as np
 from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import And, Always, Eventually, Release, Until, nnf
 from stt_rl.tubes.synthesize import synthesize
+from stt_rl.xla import on_host
 
 from . import room
 from .dwell import plan_with_dwell
@@ -86,6 +87,19 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
     reference, time by time (``room.widen``). Returns a certified ``Tube`` whose meta holds the
     reference. Raises ``PlanInfeasibleError`` when no plan satisfies the spec, and the MILP's
     errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics."""
+    with on_host():  # the planner's programs: tiny sequential work (stt_rl.xla.on_host)
+        tube = _plan_tube(spec, env, shape=shape, variables=variables, settings=settings, until=until,
+                          margin_share=margin_share, milp=milp, widen=widen)
+    return host_tube(tube)
+
+
+def host_tube(tube):
+    """``tube`` with its coefficients as arrays of the default device (made from numpy), where
+    they were made on the host's CPU under ``on_host``."""
+    return type(tube).from_numpy(tube.shape, tube.variables, tube.basis, tube.coefs_np(), tube.margin, tube.meta)
+
+
+def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, milp, widen):
     t_start = time.perf_counter()
     system = system_of(env, spec, input_fraction=settings.input_fraction)
     dt = system.dt

@@ -31,6 +31,7 @@ from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import Always, And, Eventually, Or, nnf
 from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
 from stt_rl.tubes.verify import verify
+from stt_rl.xla import on_host
 
 from .errors import PlanInfeasibleError
 
@@ -88,7 +89,8 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
         print(f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
               f"{slack:g} of its window ({why}); planning for the spec itself", file=note or sys.stderr)
         return plan_for(spec)
-    margin = float(verify(tube, spec))
+    with on_host():
+        margin = float(verify(tube, spec))
     if not margin > 0:  # cannot happen for a sound verify: the stronger spec implies the spec
         raise PlanInfeasibleError(f"the tube planned with a dwell is not certified for the spec "
                                   f"(margin {margin:.4g})", (), float("nan"))
@@ -100,6 +102,7 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
                                               "reference_robustness_planned_for": ref["robustness"]}}
     names = list(ref["state_names"])
     x = np.asarray(ref["states"], np.float32)[:, [names.index(v) for v in spec.variables]]
-    ref["robustness"] = float(monitor(spec.formula, x, float(dt), variables=tuple(spec.variables), until=until))
+    with on_host():
+        ref["robustness"] = float(monitor(spec.formula, x, float(dt), variables=tuple(spec.variables), until=until))
     meta["reference"] = ref
     return tube.with_margin(margin, meta)
