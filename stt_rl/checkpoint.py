@@ -6,6 +6,12 @@ are kept plus the best by evaluation satisfaction, then robustness.
     mgr.save(step, state, meta={"eval_satisfaction": 1.0, ...})
     state, step = mgr.restore(trainer, which="last")   # or "best", or a step number
 
+Saves are asynchronous: ``save`` copies the state on its devices (the training chunk donates
+its buffers) and returns while orbax writes it in a thread (0.06 s instead of 0.5 s a save on
+the 2-core CPU: orbax's own overhead, whatever the state's size); the next save, a read or
+``close`` waits for it first. Orbax finalizes a save by renaming its temporary directory, so a
+process killed mid-write leaves the previous checkpoints as they were.
+
 Recovery: a checkpoint that cannot be read (a corrupt file, a missing part, an unreadable meta)
 is skipped by "last" and "best" with a one-line warning, for the newest (or next best) intact
 one; a step asked for by number is not replaced. ``discard_partial`` removes what a process killed
@@ -130,8 +136,9 @@ class Checkpointer:
         """The checkpoints in `directory` (made when `create`), keeping the last `keep` and the best."""
         self.directory = os.path.abspath(os.fspath(directory))
         self.keep = max(int(keep), 1)
+        self._pending = False  # a save written in orbax's thread, not yet waited for
         options = ocp.CheckpointManagerOptions(
-            enable_async_checkpointing=False,  # a save is on disk when save() returns
+            enable_async_checkpointing=True,  # written in a thread; see save()
             create=create,
             # A run killed mid-save leaves a tmp dir. Orbax's own cleanup runs in a thread (racing
             # anything else that reads the folder) and in every reader (which would delete the
@@ -142,18 +149,30 @@ class Checkpointer:
             self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state, meta: dict | None = None) -> None:
-        """Write checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score added), then prune."""
+        """Start writing checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score
+        added), after the previous save has finished and been pruned. Returns once `state` is
+        copied: the caller may donate or change its buffers."""
         meta = dict(meta or {})
         meta["score"] = score(meta)
         meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
+        self.wait()
+        # Fresh buffers on the same devices: the next training chunk donates the state's own,
+        # and orbax reads them after save() returns.
+        snapshot = jax.device_put(_leaves(state)[0], may_alias=False)
         self.manager.save(
             int(step),
-            args=ocp.args.Composite(state=ocp.args.StandardSave(_leaves(state)[0]),
+            args=ocp.args.Composite(state=ocp.args.StandardSave(snapshot),
                                     meta=ocp.args.JsonSave(meta)),
             force=True,
         )
-        self.manager.wait_until_finished()
-        self._prune()
+        self._pending = True
+
+    def wait(self) -> None:
+        """Wait for the save in progress (if any) to be on disk, then prune (its errors raise here)."""
+        if self._pending:
+            self._pending = False
+            self.manager.wait_until_finished()
+            self._prune()
 
     def _prune(self) -> None:
         """Delete all but the last ``keep`` steps and the best step (after the new one is on disk)."""
@@ -167,15 +186,18 @@ class Checkpointer:
                 self.manager.delete(s)
 
     def steps(self):
-        """The steps of the checkpoints on disk."""
+        """The steps of the checkpoints on disk (after the save in progress)."""
+        self.wait()
         return list(self.manager.all_steps())
 
     def latest_step(self):
         """The newest step on disk, or None."""
+        self.wait()
         return self.manager.latest_step()
 
     def partial(self) -> list[str]:
         """Names of the half-written checkpoints in the directory (a save killed midway)."""
+        self.wait()
         if not os.path.isdir(self.directory):
             return []
         return sorted(n for n in os.listdir(self.directory) if TMP_MARK in n)
@@ -266,5 +288,6 @@ class Checkpointer:
         return jax.tree.unflatten(treedef, restored)
 
     def close(self):
-        """Release orbax's manager."""
+        """Finish the save in progress, then release orbax's manager."""
+        self.wait()
         self.manager.close()

@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+from typing import Any, Callable, NamedTuple
 
 import jax
 import numpy as np
@@ -93,12 +94,29 @@ def _check_output(option: str, path: str) -> None:
         os.remove(path)
 
 
+class EvalSession(NamedTuple):
+    """A run as its training process built it: the task, the trainer, the evaluator (jitted,
+    keeping trajectories) with its times, its rollout count, and the final training state with
+    its checkpoint's step. ``evaluate_run`` in the same process reuses them instead of building
+    the run again (and of restoring that checkpoint)."""
+
+    task: Any
+    trainer: Any
+    evaluate: Callable
+    times: Any
+    episodes: int
+    state: Any
+    step: int
+
+
 def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None = None,
-                 checkpoint: str = "best", seed: int | None = None, figures: bool = True) -> dict:
+                 checkpoint: str = "best", seed: int | None = None, figures: bool = True,
+                 session: EvalSession | None = None) -> dict:
     """Evaluate the policy stored in `run_dir` at `checkpoint` ("best", "last" or an env-step
     count) on `episodes` rollouts (default run.final_eval_episodes) from initial states of rng
     `seed` (default run.seed): writes eval.json, eval.md, figures (`figures`) and the npz (`out`,
-    default RUN_DIR/eval.npz); returns the summary."""
+    default RUN_DIR/eval.npz); returns the summary. `session`: the run as the training process
+    built it (``stt_rl.train.train``'s result), reused where it evaluates as many rollouts."""
     cfg = task_mod.load_config(os.path.join(run_dir, "config.toml"))
     if out is not None:
         if os.path.isdir(out):
@@ -112,15 +130,27 @@ def evaluate_run(run_dir: str, *, episodes: int | None = None, out: str | None =
             raise ConfigError(f"{run_dir}: no checkpoint to evaluate (checkpoints/ holds none); "
                               f"train it first, or --resume {run_dir}")
         which = _checkpoint_step(mgr, checkpoint)
-        task = task_mod.build_task(cfg, run_dir=run_dir)
+        episodes = int(episodes or cfg.run.final_eval_episodes)
+        if session is not None and session.episodes != episodes:
+            session = None
+        if session is not None:
+            task, trainer = session.task, session.trainer
+        else:
+            task = task_mod.build_task(cfg, run_dir=run_dir)
+            trainer = task_mod.build_trainer(cfg, task.train_env)  # the trained state's env pytree
         cfg = task.config  # every default chosen (task.resolve)
-        trainer = task_mod.build_trainer(cfg, task.train_env)  # the trained state's env pytree
-        state, step = mgr.restore(trainer, which=which)
+        target = {"best": mgr.best_step, "last": mgr.latest_step}.get(which, lambda: which)()
+        if session is not None and target == session.step == mgr.latest_step():
+            state, step = session.state, session.step  # the checkpoint's state, still in memory
+        else:
+            state, step = mgr.restore(trainer, which=which)
         step_meta = mgr.meta(step)
     finally:
         mgr.close()
-    episodes = int(episodes or cfg.run.final_eval_episodes)
-    evaluate, times = task_mod.build_evaluator(cfg, task, trainer, episodes=episodes, keep_trajectories=True)
+    if session is not None:
+        evaluate, times = session.evaluate, session.times
+    else:
+        evaluate, times = task_mod.build_evaluator(cfg, task, trainer, episodes=episodes, keep_trajectories=True)
     key = jax.random.PRNGKey(cfg.run.seed if seed is None else seed)
     key = jax.random.fold_in(key, 0x5EED)
     summaries = []

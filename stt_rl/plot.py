@@ -25,6 +25,11 @@ def _plt():
     return plt
 
 
+def import_pyplot() -> None:
+    """Import matplotlib.pyplot (Agg) ahead of the figures, e.g. in a thread during training."""
+    _plt()
+
+
 def _col(rows, k):
     return np.asarray([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows])
 

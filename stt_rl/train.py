@@ -37,7 +37,7 @@ from stt_rl import config as config_mod
 from stt_rl import plot
 from stt_rl import task as task_mod
 from stt_rl import timings
-from stt_rl.evaluate import OneLineParser, evaluate_run
+from stt_rl.evaluate import EvalSession, OneLineParser, evaluate_run
 from stt_rl.evaluator import TRAJECTORY_KEYS, summarize
 
 __all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS",
@@ -213,12 +213,15 @@ def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
 
 
 def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = None,
-          clock: timings.PhaseClock | None = None) -> dict:
+          clock: timings.PhaseClock | None = None, prepare=()) -> dict:
     """Train the run of `cfg` (a Config) in `run_dir`: a fresh run (refused if the directory
     already holds one) or, with `resume`, the continuation of the run there from its last
     checkpoint. `t_start`: the clock's zero (default: this module's import); `clock`: the phase
-    clock to go on with (default: a new one from `t_start`, its first phase "start"). Returns
-    env_steps, reached_satisfaction, wall_time_s and timings (the phases, also in TIMINGS_FILE)."""
+    clock to go on with (default: a new one from `t_start`, its first phase "start"); `prepare`:
+    callables run in a thread once training starts, under its XLA work (the final evaluation's
+    imports). Returns env_steps, reached_satisfaction, wall_time_s, timings (the phases, also in
+    TIMINGS_FILE) and the session that ``evaluate_run`` may reuse (None unless the final
+    evaluation has as many rollouts as the in-training ones)."""
     t_start = T_START if t_start is None else t_start
     if clock is None:
         clock = timings.PhaseClock(t_start)
@@ -243,8 +246,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     trainer = task_mod.build_trainer(cfg, task.train_env)
     # The evaluator keeps the trajectories when the final evaluation has as many rollouts: that
     # one (stt_rl.evaluate) is then the same program, which the compile cache holds by then.
-    evaluate, _ = task_mod.build_evaluator(
-        cfg, task, trainer, keep_trajectories=cfg.run.eval_episodes == cfg.run.final_eval_episodes)
+    same_eval = cfg.run.eval_episodes == cfg.run.final_eval_episodes
+    evaluate, eval_times = task_mod.build_evaluator(cfg, task, trainer, keep_trajectories=same_eval)
     os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
     if not resume and lead:
         with open(os.path.join(run_dir, "config.toml"), "w") as f:
@@ -310,6 +313,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         last_sat = None
     chunk_ready.result()
     clock.mark("compilation", "chunk")
+    for f in prepare:  # Python under the chunks' XLA work, which releases the GIL
+        compile_pool.submit(f)
 
     writer = None
 
@@ -418,8 +423,12 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     clock.mark("logging")
     mgr.close()  # waits for the last checkpoint's write
     clock.mark("checkpoints")
+    # The final evaluation in this process (stt_rl.evaluate.evaluate_run) reuses the run as built
+    # and, with as many rollouts, the evaluator as traced and compiled (1.2 s of building and the
+    # evaluator's trace on the quick start, 2-core CPU).
+    session = EvalSession(task, trainer, evaluate, eval_times, cfg.run.eval_episodes, state, chunk) if same_eval else None
     return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall(),
-            "timings": write_timings(run_dir, clock)}
+            "timings": write_timings(run_dir, clock), "session": session}
 
 
 def main(argv=None) -> int:
@@ -461,9 +470,11 @@ def main(argv=None) -> int:
             cfg = task_mod.load_config(a.config, a.overrides)
             run_dir = cfg.run.out_dir
         task_mod.use_compile_cache(cfg.run.compile_cache, a.compile_cache)
-        result = train(cfg, run_dir, resume=bool(a.resume), clock=clock)
+        # matplotlib's import (0.8 s) under the training rather than in the final evaluation
+        prepare = (plot.import_pyplot,) if not a.no_eval and cfg.run.figures and jax.process_index() == 0 else ()
+        result = train(cfg, run_dir, resume=bool(a.resume), clock=clock, prepare=prepare)
         if not a.no_eval and jax.process_index() == 0:
-            s = evaluate_run(run_dir, figures=cfg.run.figures)
+            s = evaluate_run(run_dir, figures=cfg.run.figures, session=result["session"])
             clock.mark("final_evaluation")
     except task_mod.USER_ERRORS as e:
         print(task_mod.error_line(e), file=sys.stderr)

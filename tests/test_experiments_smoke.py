@@ -46,7 +46,12 @@ def test_config_smoke(path, tmp_path):
         pytest.skip("MJX on CPU: config loads; set STT_RL_SMOKE_MJX=1 to train it")
     res = train(cfg, str(tmp_path))
     assert res["env_steps"] >= n
-    s = evaluate_run(str(tmp_path), figures=False)
+    assert res["session"] is not None  # eval_episodes == final_eval_episodes
+    # The training process's own state and evaluator give the same evaluation as a fresh build.
+    fresh = evaluate_run(str(tmp_path), figures=False)
+    s = evaluate_run(str(tmp_path), figures=False, session=res["session"])
+    same = {k: v for k, v in fresh.items() if isinstance(v, (int, float)) and "time" not in k}
+    assert same and {k: s[k] for k in same} == same
     assert s["episodes"] == 8 and 0.0 <= s["satisfaction"] <= 1.0
     assert s["input_limit_kept"], s
     ev = json.load(open(tmp_path / "eval.json"))
