@@ -7,6 +7,8 @@
   table (`feature_table`, `tube_features`) that an exported policy can evaluate too.
 - `TrainingEpisodeLimit`: training episodes end early, as a truncation.
 - `ActionRepeat`: each action is held for k env steps.
+- `ReferenceFeedback`: the policy's action is a correction to the planned reference's own
+  tracker, u = sat(sat(u*(t) - K(t) (x - x*(t))) + u_pi) (residual policy learning).
 
 `stt_rl.task` composes them into the training env (TubeStarts under the reward, the others above
 the NaN guard); the evaluation env gets only `TubeFeatures`, which the policy reads.
@@ -25,7 +27,7 @@ from envs.base import state_indices
 from envs.wrappers import TimeAugmentation, Wrapper, raw_key, select
 
 __all__ = ["TubeStarts", "TubeFeatures", "TrainingEpisodeLimit", "ActionRepeat", "tube_table",
-           "reference_arrays",
+           "reference_arrays", "reference_tracker", "ReferenceFeedback", "Tracker", "tracked_input",
            "FeatureTable", "feature_table", "tube_features", "feature_step", "OBSERVATION_PARTS",
            "observation_parts", "observation"]
 
@@ -241,6 +243,81 @@ def reference_arrays(tube: Any, state_names: Sequence[str], dt: float, num_steps
             U = (U - 0.5 * (hi + lo)) / (0.5 * (hi - lo))
         inputs = np.stack([np.interp(t, t_ref, U[:, j]) for j in range(U.shape[1])], -1).astype(np.float32)
     return states, inputs
+
+
+class Tracker(NamedTuple):
+    """The planned reference's tracker at the env steps k = 0..K (float32 numpy): states x*
+    [K + 1, n], physical inputs u* [K + 1, m] and TVLQR gains K [K + 1, m, n] (the last
+    step's repeated), for u = u*(k) - K(k) (x - x*(k))."""
+
+    states: np.ndarray
+    inputs: np.ndarray
+    gains: np.ndarray
+
+
+def reference_tracker(tube: Any, state_names: Sequence[str], dt: float, num_steps: int) -> Tracker | None:
+    """The tracker of the planned reference a tube carries (``tube.meta["reference"]`` with its
+    ``gains``, ``stt_rl.plan``) at the steps of period dt, or None when it has none (a tube
+    planned before the gains were recorded, the MILP's tube) or its states are not these."""
+    ref = (getattr(tube, "meta", None) or {}).get("reference")
+    if not isinstance(ref, dict) or not ref.get("gains") or not ref.get("inputs"):
+        return None
+    got = reference_arrays(tube, state_names, dt, num_steps)
+    if got is None:
+        return None
+    names = list(ref["state_names"])
+    order = [names.index(v) for v in state_names]
+    t_ref = np.asarray(ref["t"], np.float64)
+    U = np.asarray(ref["inputs"], np.float64)
+    G = np.asarray(ref["gains"], np.float64)[:, :, order]
+    if G.shape[:2] != U.shape or U.shape[0] + 1 != t_ref.shape[0]:
+        return None
+    t = np.minimum(np.arange(int(num_steps) + 1) * float(dt), t_ref[-1])
+    U = np.concatenate([U, U[-1:]], 0)
+    inputs = np.stack([np.interp(t, t_ref, U[:, j]) for j in range(U.shape[1])], -1)
+    j = np.clip(np.round(t / max(float(t_ref[1] - t_ref[0]), 1e-12)).astype(int), 0, G.shape[0] - 1)
+    return Tracker(got[0], inputs.astype(np.float32), G[j].astype(np.float32))
+
+
+def tracked_input(tracker: Tracker, input_set: Any, x, step, action):
+    """u = sat(sat(u*(k) - K(k) (x - x*(k))) + u_pi) of states x [..., n] at steps `step` [...]
+    (clipped to [0, K]) for policy actions [..., m] in [-1, 1]^m: the tracker's input saturated
+    onto the input set, plus the action's own input about the set's centre (``to_physical``
+    less the centre), saturated again. The policy learns a correction to the tracker; a zero
+    action is the tracker itself, and any action keeps the input inside the set."""
+    k = jnp.clip(step, 0, tracker.states.shape[0] - 1)
+    e = x - jnp.asarray(tracker.states)[k]
+    u_fb = jnp.asarray(tracker.inputs)[k] - jnp.einsum("...mn,...n->...m", jnp.asarray(tracker.gains)[k], e)
+    centre = input_set.to_physical(jnp.zeros(action.shape[-1:], jnp.float32))
+    return input_set.saturate(input_set.saturate(u_fb) + input_set.to_physical(action) - centre)
+
+
+class ReferenceFeedback(Wrapper):
+    """The policy acts as a correction to the planned reference's tracker (residual policy
+    learning, Silver et al. 2018; Johannink et al. 2019): each step applies
+    ``tracked_input(tracker, ...)`` of the state and step, so a zero action flies the reference
+    with its TVLQR (whose closed loop from the initial set the tube was built around) and the
+    agent learns what that linear tracker misses. Wraps the physical env, in training and in
+    evaluation alike (it is part of the controller; an exported policy applies it too)."""
+
+    def __init__(self, env: Env, tracker: Tracker):
+        super().__init__(env)
+        n, m = len(env.state_names), int(env.action_size)
+        K = int(env.num_steps)
+        if tracker.states.shape != (K + 1, n) or tracker.gains.shape != (K + 1, m, n):
+            raise ValueError(f"reference feedback: the tracker is for {tracker.gains.shape[1:]} (m, n) over "
+                             f"{tracker.states.shape[0] - 1} steps; the env has ({m}, {n}) over {K}")
+        self.tracker = tracker
+        self._n = n
+
+    def input_of(self, x, step, action):
+        """The physical input that `action` at state x and step `step` applies."""
+        return tracked_input(self.tracker, self.env.input_limit, x, step, action)
+
+    def step(self, state, action):
+        """The wrapped step with the action that maps onto ``input_of(x, step, action)``."""
+        u = self.input_of(state.obs[..., :self._n], state.info["step"], jnp.asarray(action, jnp.float32))
+        return self.env.step(state, self.env.input_limit.to_action(u))
 
 
 class TubeStarts(Wrapper):

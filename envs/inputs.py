@@ -41,6 +41,15 @@ class BoxInput:
         hi = np.asarray(self.high, np.float32)
         return (0.5 * (hi + lo)) + (0.5 * (hi - lo)) * a
 
+    def saturate(self, u):
+        """u projected onto the box (clipped per input)."""
+        return jnp.clip(u, np.asarray(self.low, np.float32), np.asarray(self.high, np.float32))
+
+    def to_action(self, u):
+        """The action in [-1, 1]^m that `to_physical` maps onto u (u saturated first)."""
+        lo, hi = np.asarray(self.low, np.float32), np.asarray(self.high, np.float32)
+        return (self.saturate(u) - 0.5 * (hi + lo)) / (0.5 * (hi - lo))
+
     def contains(self, u, tol: float = 1e-5):
         u = jnp.asarray(u)
         return jnp.all((u >= np.asarray(self.low) - tol) & (u <= np.asarray(self.high) + tol), axis=-1)
@@ -70,6 +79,20 @@ class BallInput:
         # Double-where keeps both the value and the gradient finite at a = 0.
         inv_n2 = jnp.where(nonzero, jnp.reciprocal(jnp.sqrt(jnp.where(nonzero, n2sq, 1.0))), 0.0)
         return (self.radius * ninf * inv_n2) * a
+
+    def saturate(self, u):
+        """u projected onto the ball (scaled radially where ||u|| > radius)."""
+        n = jnp.sqrt(jnp.sum(u * u, axis=-1, keepdims=True))
+        return u * jnp.minimum(1.0, self.radius / jnp.maximum(n, 1e-30))
+
+    def to_action(self, u):
+        """The action in [-1, 1]^m that `to_physical` maps onto u (u saturated first):
+        a = v ||v||_2 / ||v||_inf with v = u / radius (0 at u = 0)."""
+        v = self.saturate(u) / np.float32(self.radius)
+        n2 = jnp.sqrt(jnp.sum(v * v, axis=-1, keepdims=True))
+        ninf = jnp.max(jnp.abs(v), axis=-1, keepdims=True)
+        nonzero = ninf > 0
+        return jnp.clip(v * jnp.where(nonzero, n2 / jnp.where(nonzero, ninf, 1.0), 0.0), -1.0, 1.0)
 
     def contains(self, u, tol: float = 1e-4):
         return jnp.linalg.norm(jnp.asarray(u), axis=-1) <= self.radius * (1 + tol)

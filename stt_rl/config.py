@@ -252,6 +252,12 @@ class AidsConfig:
     """With tube_features: also the planned reference's input u*(t) over its limit, a function of
     t alone (the feed-forward a tracking controller adds its feedback to). Default: on when the
     tube carries a reference."""
+    reference_feedback: Optional[bool] = None
+    """The policy's action is a correction to the planned reference's own tracker: the input is
+    sat(sat(u*(t) - K(t) (x - x*(t))) + u_pi), with the TVLQR gains K the tube file records
+    (``envs.aids.ReferenceFeedback``; residual policy learning). Part of the controller: the
+    evaluation and an exported policy apply it too. Needs aids.action_repeat = 1. Default: on
+    when the tube carries a reference with its gains (``tube.plan``)."""
     episode_length: Optional[float] = None
     """Seconds: training episodes end after this long, wherever they started, as a truncation (the
     critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes.

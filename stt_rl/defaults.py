@@ -4,7 +4,8 @@ with these:
 
 - aids: tube starts 0.9 (0 with a sparse reward, which judges the whole trajectory), from the
   planned reference's states where the tube has one; tube features when the policy is time-aware,
-  with a (3 dt, 10 dt) lookahead and the reference's input; training episodes of max(1 s, 30 dt);
+  with a (3 dt, 10 dt) lookahead and the reference's input; the policy a correction to the
+  reference's TVLQR tracker where the tube carries its gains; training episodes of max(1 s, 30 dt);
 - sac.gamma: 1 - dt' / 3 s, clipped to [0.9, 0.999] (``sac.trainer.default_gamma``);
 - sac.obs_offset / obs_scale: the centre and half-range of the initial set, the tube's bounds and
   the reference;
@@ -17,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from envs.aids import reference_arrays, tube_table
+from envs.aids import reference_arrays, reference_tracker, tube_table
 from stt_rl.config import Config
 from stt_rl.sac.trainer import default_gamma
 
@@ -61,6 +62,8 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
         tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
         tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
         reference_input=pick(a.reference_input, has_ref and features),
+        reference_feedback=pick(a.reference_feedback, a.action_repeat == 1
+                                and reference_tracker(tube, names, dt, K) is not None),
         episode_length=pick(a.episode_length, min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
     gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
     lo, hi, informed = _ranges(spec, tube.variables, names, c, h, ref)

@@ -22,7 +22,8 @@ action's physical input u [B, m], inside the input set. DIR gets:
 
 pi is built from the trainer's own code: the observation by the env stack's wrappers
 (``envs.aids.observation``), the network input by ``Trainer.features``, the action by
-``Trainer.policy``, the input by the env's input map. Before it returns, the exporter checks that
+``Trainer.policy``, the input by the env's input map (with ``aids.reference_feedback``, the
+reference's tracker plus the action's correction, ``envs.aids.tracked_input``). Before it returns, the exporter checks that
 ``load_policy(DIR)`` and the jax.export artifact agree with it on random (x, t).
 """
 from __future__ import annotations
@@ -78,12 +79,24 @@ def policy_function(task, trainer, params) -> Callable:
     env = task.env
     observe = aids.observation(env)
     dt, num_steps = float(env.dt), int(env.num_steps)
+    fb = feedback_of(env)
     to_input = env.input_limit.to_physical
 
     def pi(x, t):
-        return to_input(trainer.policy(params, observe(x, policy_mod.step_of(t, dt, num_steps))))
+        k = policy_mod.step_of(t, dt, num_steps)
+        a = trainer.policy(params, observe(x, k))
+        return to_input(a) if fb is None else fb.input_of(x, k, a)
 
     return pi
+
+
+def feedback_of(env):
+    """The ``envs.aids.ReferenceFeedback`` in `env`'s stack, or None."""
+    while env is not None:
+        if isinstance(env, aids.ReferenceFeedback):
+            return env
+        env = getattr(env, "env", None)
+    return None
 
 
 def sample_points(task, key, count: int, *, obs_scale=None):
@@ -307,6 +320,10 @@ def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_ind
     pi = policy_function(task, trainer, params)
     parts, arrays = _parts(cfg, env)
     arrays.update(_flat(params))
+    fb = feedback_of(env)
+    if fb is not None:
+        for key in ("states", "inputs", "gains"):
+            arrays[f"feedback/{key}"] = np.asarray(getattr(fb.tracker, key))
 
     _prepare(out_dir)
     data, platforms, ccv = _serialize(pi, len(env.state_names))
@@ -337,6 +354,10 @@ def export_run(run_dir: str, out_dir: str, *, checkpoint: str = "best", seed_ind
                     "hidden_sizes": [int(h) for h in cfg.sac.hidden_sizes], "layer_norm": bool(cfg.sac.layer_norm),
                     "activation": "relu", "action_size": m, "output": "tanh(mean), mapped onto the input set",
                     "parameters": int(sum(np.size(v) for v in jax.tree.leaves(params)))},
+        "feedback": None if fb is None else {
+            "kind": "tvlqr", "arrays": ["feedback/states", "feedback/inputs", "feedback/gains"],
+            "value": "u = sat(sat(u*(k) - K(k) (x - x*(k))) + (to_input(a) - to_input(0))): the actor's "
+                     "action a corrects the planned reference's TVLQR tracker; sat projects onto the input set"},
         "spec": _spec(task.spec, cfg.spec.until),
         "tube": {"file": TUBE_FILE, "shape": task.tube.shape, "variables": list(task.tube.variables),
                  "margin": float(task.tube.margin)},

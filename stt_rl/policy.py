@@ -7,7 +7,8 @@ the input set (``pi.input_set``); a single state x [n] at a scalar t gives u [m]
 observation the actor was trained on from (x, t): the step k = round(t / dt) clipped to
 [0, num_steps], the time feature k dt / t_f, the tube features of step k (with
 ``aids.tube_features``), the state normalization, then the actor's mean squashed by tanh and mapped
-onto the input set. The run held each action for ``pi.action_repeat`` steps of dt: a controller
+onto the input set (with ``aids.reference_feedback``, added to the planned reference's TVLQR
+tracker, u*(k) - K(k) (x - x*(k)), and projected onto the input set). The run held each action for ``pi.action_repeat`` steps of dt: a controller
 that does the same calls pi every ``pi.action_repeat * pi.dt`` seconds.
 
 This module needs jax and numpy only (no trainer, flax, optax, orbax, brax or MuJoCo), so a
@@ -252,6 +253,42 @@ class Policy:
                 f"backend {self.backend})")
 
 
+def _saturate(spec: dict) -> Callable:
+    """The projection onto the input set (envs.inputs' ``saturate``)."""
+    if spec["kind"] == "box":
+        lo, hi = np.asarray(spec["low"], np.float32), np.asarray(spec["high"], np.float32)
+        return lambda xp, u: xp.clip(u, lo, hi)
+    radius = np.float32(spec["radius"])
+
+    def ball(xp, u):
+        n = xp.sqrt(xp.sum(u * u, axis=-1, keepdims=True))
+        return u * xp.minimum(np.float32(1.0), radius / xp.maximum(n, np.float32(1e-30)))
+
+    return ball
+
+
+def _feedback(meta: dict, arrays: dict, to_input: Callable) -> Callable:
+    """u(xp, x, k, a): the action's input, or with policy.json's ``feedback`` the planned
+    reference's tracker corrected by it (envs.aids.tracked_input)."""
+    if not meta.get("feedback"):
+        return lambda xp, x, k, a: to_input(xp, a)
+    try:
+        X, U, G = (np.asarray(arrays[f"feedback/{key}"], np.float32) for key in ("states", "inputs", "gains"))
+    except KeyError as e:
+        raise PolicyError(f"{ARRAYS_FILE}: missing the tracker's array {e.args[0]}") from None
+    sat = _saturate(meta["input"])
+    last = X.shape[0] - 1
+
+    def u(xp, x, k, a):
+        k = xp.clip(k, 0, last)
+        e = x - xp.asarray(X)[k]
+        u_fb = xp.asarray(U)[k] - xp.einsum("...mn,...n->...m", xp.asarray(G)[k], e)
+        centre = to_input(xp, xp.zeros(a.shape[-1:], np.float32))
+        return sat(xp, sat(xp, u_fb) + to_input(xp, a) - centre)
+
+    return u
+
+
 def _from_arrays(directory: str, meta: dict, backend: str) -> tuple[Callable, Callable]:
     path = os.path.join(directory, ARRAYS_FILE)
     try:
@@ -261,11 +298,12 @@ def _from_arrays(directory: str, meta: dict, backend: str) -> tuple[Callable, Ca
         raise PolicyError(f"{path}: not readable: {e}") from None
     obs = _observation(meta, arrays)
     features, act = _features(meta), _actor(meta, arrays)
-    to_input = _input_map(meta["input"])
+    to_input = _feedback(meta, arrays, _input_map(meta["input"]))
     dt, K = float(meta["dt"]), int(meta["num_steps"])
 
     def pi(xp, x, t):
-        return to_input(xp, act(xp, features(xp, obs(xp, x, step_of(t, dt, K, xp)))))
+        k = step_of(t, dt, K, xp)
+        return to_input(xp, x, k, act(xp, features(xp, obs(xp, x, k))))
 
     jitted = jax.jit(lambda x, t: pi(jnp, x, t))
     if backend == "numpy":

@@ -35,7 +35,8 @@ import jax
 import numpy as np
 
 import envs
-from envs.aids import ActionRepeat, TrainingEpisodeLimit, TubeFeatures, TubeStarts, reference_arrays
+from envs.aids import (ActionRepeat, ReferenceFeedback, TrainingEpisodeLimit, TubeFeatures, TubeStarts,
+                       reference_arrays, reference_tracker)
 from envs.base import state_indices
 from envs.wrappers import Disturbance, EpisodeLength, NonFiniteGuard, TimeAugmentation
 from stt_rl import config as config_mod
@@ -150,6 +151,9 @@ def validate(cfg: Config) -> None:
     for key in ("tube_lookahead", "reference_input"):
         if getattr(a, key) and a.tube_features is False:
             raise ConfigError(f"aids.{key} needs aids.tube_features = true")
+    if a.reference_feedback and a.action_repeat > 1:
+        raise ConfigError(f"aids.reference_feedback needs aids.action_repeat = 1 (the tracker's feedback "
+                          f"acts every step; got {a.action_repeat})")
     n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices
     if d and (n % d or b % d):
         raise ConfigError(f"sac.num_devices={d} must divide sac.num_envs={n} and sac.batch_size={b}")
@@ -407,6 +411,12 @@ def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
     if env_cfg.disturbance is not None:
         env = Disturbance(env, env_cfg.disturbance)
     ref = reference_arrays(tube, env.state_names, env.dt, env.num_steps, env.input_set)
+    if a.reference_feedback:
+        tracker = reference_tracker(tube, env.state_names, env.dt, env.num_steps)
+        if tracker is None:
+            raise ConfigError("aids.reference_feedback: the tube carries no planned reference with its "
+                              "TVLQR gains (plan it with tube.plan = true)")
+        env = ReferenceFeedback(env, tracker)
     if training and a.tube_starts > 0:
         if a.tube_starts_reference and ref is None:
             raise ConfigError("aids.tube_starts_reference: the tube carries no planned reference "

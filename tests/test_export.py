@@ -14,6 +14,7 @@ action repeat 2). Each is exported through the CLI; then:
 """
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import importlib.util
 import json
@@ -182,14 +183,20 @@ def test_an_unknown_observation_part_is_an_error(quickstart):
 def test_exported_policy_agrees_with_the_actor(run):
     _, out, _, task, trainer, params = run
     env = task.env
-    to_input = jax.jit(lambda obs: env.input_limit.to_physical(trainer.policy(params, obs)))
+    fb = export_mod.feedback_of(env)  # aids.reference_feedback: the actor corrects the reference's tracker
+
+    @jax.jit
+    def to_input(x, k, obs):
+        a = trainer.policy(params, obs)
+        return env.input_limit.to_physical(a) if fb is None else fb.input_of(x, k, a)
+
     observe = jax.jit(aids.observation(env))
     pi = stt_rl.load_policy(out)
     input_set = pi.input_set
     # 1000 random (x, t), t off the step grid and past both ends of the horizon
     x, t = export_mod.sample_points(task, jax.random.PRNGKey(7), 1000)
     k = np.clip(np.round(t / np.float32(env.dt)), 0, env.num_steps).astype(np.int32)
-    want = np.asarray(to_input(observe(x, k)))
+    want = np.asarray(to_input(x, k, observe(x, k)))
     # each backend, numpy in (numpy out) and jax in (jax out)
     variants = {b: stt_rl.load_policy(out, backend=b) for b in policy_mod.BACKENDS}
     variants["jax, jax arrays"] = lambda x, t: pi(jnp.asarray(x), jnp.asarray(t))
@@ -200,7 +207,7 @@ def test_exported_policy_agrees_with_the_actor(run):
     # 1000 (x, t) of env rollouts, the actor on the env's own observation
     xs, steps, obs = _random_rollouts(env, jax.random.PRNGKey(3), -(-1000 // (env.num_steps + 1)))
     xs, steps, obs = xs[:1000], steps[:1000], obs[:1000]
-    want = np.asarray(to_input(obs))
+    want = np.asarray(to_input(xs, steps, obs))
     for name, p in variants.items():
         assert _gap(p(xs, steps * np.float32(env.dt)), want, input_set) <= TOLS.get(name, TOL), name
     # inside the input set, for any state
@@ -246,7 +253,9 @@ def test_rollouts_of_the_exported_policy_reproduce_eval_json(run):
     npz = np.load(run_dir / "eval.npz")
     pi = stt_rl.load_policy(out)
     assert ev["episodes"] == 1000 and pi.meta["source"]["env_steps"] == ev["checkpoint_env_steps"]
-    env = task_mod.make_env(cfg, task.spec, task.tube, training=False)
+    # pi's u already holds the reference's tracker (aids.reference_feedback): the env applies it as is
+    plain = cfg.replace(aids=dataclasses.replace(cfg.aids, reference_feedback=False))
+    env = task_mod.make_env(plain, task.spec, task.tube, training=False)
     bare = env
     while hasattr(bare, "env"):
         bare = bare.env
@@ -284,6 +293,18 @@ def test_rollouts_of_the_exported_policy_reproduce_eval_json(run):
     gap = np.abs(rob - npz["robustness"])
     assert np.median(gap) <= 1e-5 and np.max(gap) <= 1e-2, (np.median(gap), np.max(gap))
     np.testing.assert_allclose(states[:, :21], npz["states"][:, :21], rtol=0, atol=1e-3)
+
+
+def test_the_reference_feedback_is_part_of_the_exported_controller(run):
+    _, out, cfg, task, _, _ = run
+    meta = json.loads((out / policy_mod.POLICY_FILE).read_text())
+    # The quick start's minimal config on a planned tube with its gains: on by default; the
+    # spacecraft config pins it off (and holds each action for 2 steps).
+    assert bool(cfg.aids.reference_feedback) is (cfg.env.name == "turtlebot")
+    assert bool(meta["feedback"]) is bool(cfg.aids.reference_feedback)
+    assert (export_mod.feedback_of(task.env) is not None) is bool(cfg.aids.reference_feedback)
+    with np.load(out / policy_mod.ARRAYS_FILE) as z:
+        assert ("feedback/gains" in z.files) is bool(cfg.aids.reference_feedback)
 
 
 # --------------------------------------------------------------------------- the files

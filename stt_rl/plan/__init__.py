@@ -14,7 +14,7 @@ no swing-up fits). Here, when the system is known:
 3. ``tube_around`` builds the widest tube around x*(t) that ``tubes.verify`` certifies
    (module funnel).
 
-The tube file records the reference (states, inputs, its robustness and peak input) and the
+The tube file records the reference (states, inputs, TVLQR gains, its robustness and peak input) and the
 planner's settings and timings. A spec the system cannot satisfy within its limits raises
 ``PlanInfeasibleError``, naming the sub-formulas and windows the best plan missed.
 """
@@ -140,6 +140,9 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
     meta["reference"] = {
         "t": np.round(ref.t, 9).tolist(), "state_names": list(ref.state_names),
         "states": ref.states.astype(np.float32).tolist(), "inputs": ref.inputs.astype(np.float32).tolist(),
+        # The TVLQR along it, u = u*(t) - K(t) (x - x*(t)) (the drift envelope's tracker): the
+        # training's default controller under the policy's correction (aids.reference_feedback).
+        "gains": ref.gains.astype(np.float32).tolist(),
         "input_set": system.input_set.describe(), "peak_input_ratio": ref.peak_input_ratio,
         "robustness": ref.robustness, "input_fraction": settings.input_fraction,
     }
