@@ -198,6 +198,14 @@ class SACConfig:
     """Target entropy of the temperature loss; None: -action_size."""
     init_alpha: float = 1.0
     """Initial temperature."""
+    actor_starts: Optional[int] = None
+    """Transitions after which the actor and the temperature first update: until then the critic
+    learns alone (a critic burn-in, as residual policy learning does), so the actor's first
+    gradients come from a critic that has seen its data. 0: from learning_starts. Default: 0, or
+    run.eval_every with aids.reference_feedback (the first evaluation judges the tracker itself)."""
+    actor_zero_init: Optional[bool] = None
+    """Start the actor's mean head at zero: the initial deterministic action is 0 (with
+    aids.reference_feedback: the reference's tracker alone). Default: aids.reference_feedback."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True
@@ -358,7 +366,8 @@ BOUNDS = {sec: {k: bound(v) for k, v in rules.items()} for sec, rules in {
     "sac": {"num_envs": ">= 1", "batch_size": ">= 1", "updates_per_step": ">= 1",
             "hidden_sizes": ">= 1 nonempty", "learning_rate": "> 0", "gamma": "(0, 1]",
             "tau": "(0, 1]", "buffer_size": ">= 1", "learning_starts": ">= 0", "init_alpha": "> 0",
-            "max_grad_norm": ">= 0", "obs_scale": "> 0", "num_seeds": ">= 1", "num_devices": ">= 0"},
+            "max_grad_norm": ">= 0", "obs_scale": "> 0", "num_seeds": ">= 1", "num_devices": ">= 0",
+            "actor_starts": ">= 0"},
     "aids": {"tube_starts": "[0, 1]", "tube_starts_shrink": "[0, 1]", "tube_starts_window": ">= 0",
              "tube_lookahead": "> 0", "episode_length": ">= 0", "action_repeat": ">= 1"},
     "run": {"total_steps": ">= 1", "seed": "[0, 4294967295]", "eval_every": ">= 1",

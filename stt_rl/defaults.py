@@ -7,6 +7,8 @@ with these:
   with a (3 dt, 10 dt) lookahead and the reference's input; the policy a correction to the
   reference's TVLQR tracker where the tube carries its gains; training episodes of max(1 s, 30 dt);
 - sac.gamma: 1 - dt' / 3 s, clipped to [0.9, 0.999] (``sac.trainer.default_gamma``);
+- with the reference's tracker: the actor's mean head starts at zero and the critic learns alone
+  until the first evaluation (sac.actor_zero_init, sac.actor_starts);
 - sac.obs_offset / obs_scale: the centre and half-range of the initial set, the tube's bounds and
   the reference;
 - reward.gains: about 1 at the tube's centre (1 / (d x median half-width), 1 / median radius);
@@ -68,6 +70,11 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
     gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
     lo, hi, informed = _ranges(spec, tube.variables, names, c, h, ref)
     half = np.maximum(0.5 * (hi - lo), np.where(informed, 1e-3, 1.0))
+    run = dataclasses.replace(run, total_steps=pick(run.total_steps, int(np.clip(2000 * K, 400_000, 4_000_000))),
+                              eval_every=pick(run.eval_every, max(6400, 16 * K)))
+    residual = bool(a.reference_feedback)
+    sc = dataclasses.replace(sc, actor_starts=pick(sc.actor_starts, int(run.eval_every) if residual else 0),
+                             actor_zero_init=pick(sc.actor_zero_init, residual))
     sc = dataclasses.replace(sc, gamma=gamma,
                              obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
                              obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))
@@ -75,6 +82,4 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
         med = np.maximum(np.median(h, axis=0), 1e-6)
         gains = (1.0 / float(med[0]),) if tube.shape == "ball" else tuple(float(v) for v in 1.0 / (len(med) * med))
         r = dataclasses.replace(r, gains=gains)
-    run = dataclasses.replace(run, total_steps=pick(run.total_steps, int(np.clip(2000 * K, 400_000, 4_000_000))),
-                              eval_every=pick(run.eval_every, max(6400, 16 * K)))
     return cfg.replace(aids=a, sac=sc, reward=r, run=run)

@@ -231,6 +231,55 @@ def test_sac_update_matches_the_losses_by_hand(env, trained):
                  new.target_critic, p.target_critic, new.critic)
 
 
+def test_a_critic_burn_in_keeps_the_actor_and_the_temperature(env, trained):
+    """sac_update(train_actor=False) (sac.actor_starts) moves the critic exactly as a full update
+    does and leaves the actor, its optimizer and the temperature as they were."""
+    import optax
+
+    from stt_rl.sac import Batch, Learner, SACParams, sac_update
+
+    tr, state, _ = trained
+    first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
+    p = SACParams(first(state.actor_params), first(state.critic_params), first(state.target_critic_params),
+                  state.log_alpha[0], first(state.actor_opt), first(state.critic_opt), first(state.alpha_opt))
+    k = jax.random.split(jax.random.PRNGKey(6), 5)
+    B = 32
+    batch = Batch(jax.random.normal(k[0], (B, 2)), jnp.tanh(jax.random.normal(k[1], (B, 1))),
+                  jax.random.normal(k[2], (B,)), jnp.ones((B,)), jax.random.normal(k[3], (B, 2)))
+    eps_pi, eps_next = jax.random.normal(k[4], (2, B, 1))
+    learner = Learner(tr.actor, tr.critic, optax.adam(CFG.learning_rate), optax.adam(CFG.learning_rate),
+                      optax.adam(CFG.learning_rate), 0.97, CFG.tau, -1.0)
+    full, _ = sac_update(learner, p, batch, eps_pi, eps_next)
+    held, _ = jax.jit(lambda f: sac_update(learner, p, batch, eps_pi, eps_next, train_actor=f))(jnp.asarray(False))
+    same = lambda a, b: jax.tree.map(lambda u, v: np.testing.assert_array_equal(np.asarray(u), np.asarray(v)), a, b)  # noqa: E731
+    same(held.actor, p.actor)
+    same(held.actor_opt, p.actor_opt)
+    same(held.log_alpha, p.log_alpha)
+    jax.tree.map(lambda u, v: np.testing.assert_allclose(np.asarray(u), np.asarray(v), rtol=1e-5, atol=1e-6),
+                 held.critic, full.critic)
+    assert not np.allclose(np.asarray(jax.tree.leaves(full.actor)[0]), np.asarray(jax.tree.leaves(p.actor)[0]))
+
+
+def test_actor_starts_and_a_zero_mean_head(env):
+    """sac.actor_zero_init: the initial deterministic action is 0 everywhere; sac.actor_starts:
+    the actor has not moved before that many transitions, and has after them."""
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, actor_zero_init=True, actor_starts=16 * 80)
+    tr = make_train(cfg, env, chunk_iterations=40)
+    state = tr.init(jax.random.PRNGKey(1))
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, env.observation_size))
+    a0 = np.asarray(tr.policy(tr.seed_params(state), obs))
+    assert np.all(a0 == 0.0)
+    state, _ = tr.train_chunk(state)  # 640 transitions: updates from 640, the actor from 1280
+    assert int(state.updates[0]) > 0
+    np.testing.assert_array_equal(np.asarray(tr.policy(tr.seed_params(state), obs)), a0)
+    state, _ = tr.train_chunk(state)  # 1280: an evaluation here still judges the initial actor
+    np.testing.assert_array_equal(np.asarray(tr.policy(tr.seed_params(state), obs)), a0)
+    state, _ = tr.train_chunk(state)
+    assert np.any(np.asarray(tr.policy(tr.seed_params(state), obs)) != 0.0)
+
+
 def test_default_gamma_looks_three_seconds_ahead():
     from stt_rl.sac.trainer import default_gamma
 

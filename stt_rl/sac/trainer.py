@@ -174,6 +174,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     critic = TwinCritic(tuple(cfg.hidden_sizes), cfg.layer_norm)
     target_entropy = float(-m if cfg.target_entropy is None else cfg.target_entropy)
     start_updates = max(cfg.learning_starts, B)
+    actor_starts = int(getattr(cfg, "actor_starts", None) or 0)
 
     def make_opt():
         tx = optax.adam(cfg.learning_rate)
@@ -195,6 +196,8 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         f = jnp.zeros((1, feat_size), jnp.float32)
         a = jnp.zeros((1, m), jnp.float32)
         actor_params = actor.init(k_actor, f)
+        if getattr(cfg, "actor_zero_init", None):
+            actor_params = zero_mean_head(actor_params, m)
         critic_params = critic.init(k_critic, f, a)
         log_alpha = jnp.asarray(math.log(cfg.init_alpha), jnp.float32)
         env_state = env_reset(jax.random.split(k_env, N))
@@ -227,13 +230,13 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     # ------------------------------------------------------------------ one update (local view)
 
     def update(carry, xs):
-        params, data = carry
+        params, data, train_actor = carry
         row, col, eps_pi, eps_next = xs
         obs, act, rew, disc, nobs = layout.unpack(rb.gather(data, row, col))
         batch = Batch(features(obs), act, rew, disc, features(nobs))
         params, metrics = sac_update(learner, params, batch, eps_pi, eps_next,
-                                     lambda x: lax.pmean(x, AXIS))
-        return (params, data), metrics
+                                     lambda x: lax.pmean(x, AXIS), train_actor)
+        return (params, data, train_actor), metrics
 
     def updates_block(ts: TrainState, key):
         k_coord, k_pi, k_next = jax.random.split(key, 3)
@@ -243,7 +246,9 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         eps_next = _local_slice(jax.random.normal(k_next, (G, B, m)), B_l, 1)
         params = SACParams(ts.actor_params, ts.critic_params, ts.target_critic_params, ts.log_alpha,
                            ts.actor_opt, ts.critic_opt, ts.alpha_opt)
-        (p, _), metrics = lax.scan(update, (params, ts.buffer.data), (row, col, eps_pi, eps_next))
+        # sac.actor_starts: the critic learns alone before it (a burn-in); 0: no such phase
+        train_actor = True if actor_starts <= 0 else ts.step * N > actor_starts
+        (p, _, _), metrics = lax.scan(update, (params, ts.buffer.data, train_actor), (row, col, eps_pi, eps_next))
         ts = ts.replace(actor_params=p.actor, critic_params=p.critic, target_critic_params=p.target_critic,
                         log_alpha=p.log_alpha, actor_opt=p.actor_opt, critic_opt=p.critic_opt,
                         alpha_opt=p.alpha_opt, updates=ts.updates + G)
@@ -340,3 +345,20 @@ def _state_specs(abstract: TrainState):
     env = jax.tree.map(lambda _: P(None, AXIS), abstract.env_state)
     buf = rb.Buffer(P(None, None, AXIS), P(), P())
     return rep.replace(env_state=env, buffer=buf, episode_return=P(None, AXIS))
+
+
+def zero_mean_head(actor_params, m: int):
+    """`actor_params` with the mean half of the actor's head (its kernel's first m columns and
+    bias entries) zero: the initial deterministic action is tanh(0) = 0 everywhere."""
+    def zero(path, v):
+        names = [str(getattr(k, "key", k)) for k in path]
+        dense = [n for n in names if n.startswith("Dense_")]
+        return v.at[..., :m].set(0.0) if dense and dense[-1] == _head_name(actor_params) else v
+
+    return jax.tree_util.tree_map_with_path(zero, actor_params)
+
+
+def _head_name(actor_params) -> str:
+    """The last Dense layer's name in the actor's MLP (Dense_{len(hidden_sizes)})."""
+    mlp = actor_params["params"]["MLP_0"]
+    return max((k for k in mlp if k.startswith("Dense_")), key=lambda k: int(k.split("_")[1]))

@@ -70,11 +70,13 @@ def _identity(x):
 
 
 def sac_update(learner: Learner, p: SACParams, batch: Batch, eps_pi, eps_next,
-               mean_over_devices: Callable = _identity) -> tuple[SACParams, dict]:
+               mean_over_devices: Callable = _identity, train_actor=True) -> tuple[SACParams, dict]:
     """One update of `p` on `batch` (module doc). `learner`: networks, optimizers, gamma, tau,
     target entropy; `eps_pi`, `eps_next` [B, m]: standard-normal draws for the actor's sample at s
-    and the target's at s'; `mean_over_devices`: reduces gradients and metrics over devices.
-    Returns the new SACParams and the metrics (``METRICS``, scalars)."""
+    and the target's at s'; `mean_over_devices`: reduces gradients and metrics over devices;
+    `train_actor` (a bool, or a traced one): False keeps the actor and the temperature as they
+    are, the critic alone learns (a critic burn-in). Returns the new SACParams and the metrics
+    (``METRICS``, scalars)."""
     actor, critic = learner.actor, learner.critic
     alpha = jnp.exp(p.log_alpha)
 
@@ -97,6 +99,11 @@ def sac_update(learner: Learner, p: SACParams, batch: Batch, eps_pi, eps_next,
     al_grad = mean_over_devices(al_grad)
     al_upd, al_opt = learner.alpha_tx.update(al_grad, p.alpha_opt, p.log_alpha)
     log_alpha = optax.apply_updates(p.log_alpha, al_upd)
+
+    if train_actor is not True:
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(train_actor, a, b), new, old)  # noqa: E731
+        ap, a_opt = keep(ap, p.actor), keep(a_opt, p.actor_opt)
+        log_alpha, al_opt = keep(log_alpha, p.log_alpha), keep(al_opt, p.alpha_opt)
 
     tp = jax.tree.map(lambda t, c: t + learner.tau * (c - t), p.target_critic, cp)
     metrics = dict(critic_loss=c_loss, actor_loss=a_loss, alpha_loss=al_loss, alpha=alpha,

@@ -1,0 +1,116 @@
+"""The planned reference's own tracker, without a policy: how often does it satisfy the spec?
+
+    python benchmarks/tracker_alone.py --configs benchmarks/spec_suite/specs/cartpole_upright_either_side.toml
+    python benchmarks/tracker_alone.py --suite --out benchmarks/results/tracker_alone_cpu.json
+
+For each config (a minimal training config: the tube is planned as a training run plans it), the
+evaluation env with ``aids.reference_feedback`` on is rolled out with a zero action (u = the TVLQR
+u*(t) - K(t)(x - x*(t)) along the reference, saturated onto the input set) from ``--episodes``
+initial states of the spec's initial set, and the STL monitor judges each rollout. Also the share
+of rollouts that stay in the tube throughout. This is where a policy trained with
+``aids.reference_feedback`` starts from (README, "Dynamics-aware tubes").
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from stt_rl import stl  # noqa: E402
+from stt_rl import task as task_mod  # noqa: E402
+
+
+def tracker_alone(config: str, episodes: int = 1000, seed: int = 0) -> dict:
+    """Satisfaction and tube-keeping of the zero action under the reference's tracker for `config`."""
+    with tempfile.TemporaryDirectory() as d:
+        cfg = task_mod.load_config(config, [f"run.out_dir={d}/run"])
+        t0 = time.perf_counter()
+        spec = task_mod.spec_of(cfg)
+        env_cfg = task_mod.env_config(cfg, spec)
+        tube = task_mod._run_tube(cfg, spec, env_cfg, None)
+        t_tube = time.perf_counter() - t0
+        cfg = task_mod.resolve(cfg, spec, tube, env_cfg)
+        if not cfg.aids.reference_feedback:
+            return {"config": config, "tube_time_s": t_tube, "tracker": None,
+                    "why": "the tube carries no planned reference with its gains"}
+        plain = cfg.replace(aids=dataclasses.replace(cfg.aids, tube_features=False, reference_input=False,
+                                                     tube_lookahead=()))
+        env = task_mod.make_env(plain, spec, tube, training=False, env_cfg=env_cfg)
+    n, T, m = len(env.state_names), int(env.num_steps), int(env.action_size)
+
+    @jax.jit
+    def rollouts(key):
+        s0 = jax.vmap(env.reset)(jax.random.split(key, episodes))
+
+        def body(s, _):
+            s = jax.vmap(env.step)(s, jnp.zeros((episodes, m), jnp.float32))
+            return s, s.obs[:, :n]
+
+        _, xs = jax.lax.scan(body, s0, None, length=T)
+        return jnp.swapaxes(jnp.concatenate([s0.obs[None, :, :n], xs]), 0, 1)
+
+    xs = np.asarray(rollouts(jax.random.PRNGKey(seed)))
+    names = tuple(env.state_names)
+    signal = xs[..., [names.index(v) for v in spec.variables]]
+    rho = np.asarray(stl.robustness(spec.formula, signal, float(env.dt), variables=tuple(spec.variables),
+                                    until=cfg.spec.until))
+    a, b = tube.at_np(np.arange(T + 1) * float(env.dt))
+    z = xs[..., [names.index(v) for v in tube.variables]]
+    if tube.shape == "rect":
+        inside = np.all((z >= a[None]) & (z <= b[None]), -1)
+    else:
+        inside = np.linalg.norm(z - a[None], axis=-1) <= np.reshape(b, (1, -1))
+    return {"config": config, "tube_time_s": t_tube, "episodes": episodes, "seed": seed,
+            "satisfaction": float(np.mean(rho > 0)), "robustness_min": float(rho.min()),
+            "robustness_median": float(np.median(rho)), "in_tube_throughout": float(np.mean(inside.all(1))),
+            "in_tube_share_of_time": float(inside.mean()),
+            "reference_robustness": float(tube.meta["reference"]["robustness"])}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--configs", default="", help="comma-separated training configs")
+    p.add_argument("--suite", action="store_true", help="every spec of benchmarks/spec_suite/specs")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="results JSON")
+    a = p.parse_args(argv)
+    configs = [c for c in a.configs.split(",") if c]
+    if a.suite:
+        d = os.path.join(ROOT, "benchmarks", "spec_suite", "specs")
+        configs += sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".toml"))
+    if not configs:
+        p.error("give --configs or --suite")
+    rows = []
+    for c in configs:
+        r = tracker_alone(c, a.episodes, a.seed)
+        rows.append(r)
+        name = os.path.splitext(os.path.basename(c))[0]
+        if r.get("tracker", 1) is None:
+            print(f"{name}: {r['why']}", flush=True)
+        else:
+            print(f"{name}: tracker alone {100 * r['satisfaction']:.1f}% of {r['episodes']} "
+                  f"(robustness min {r['robustness_min']:.3g}), in the tube throughout "
+                  f"{100 * r['in_tube_throughout']:.1f}%; tube {r['tube_time_s']:.1f} s", flush=True)
+    if a.out:
+        doc = {"machine": {"devices": [str(d) for d in jax.devices()], "cpus": os.cpu_count()},
+               "jax": jax.__version__, "rows": rows}
+        with open(a.out, "w") as f:
+            json.dump(doc, f, indent=1)
+        print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
