@@ -137,3 +137,15 @@ def test_off_where_the_tube_has_no_gains(quickstart_task):
     spec = quickstart_task.spec
     chosen = task_mod.resolve(left, spec, tube, task_mod.env_config(left, spec))
     assert chosen.aids.reference_feedback is False
+
+
+def test_the_tracker_alone_benchmark():
+    """benchmarks/tracker_alone.py on the quick start: the zero action under the tracker, judged."""
+    from benchmarks.tracker_alone import main, tracker_alone
+
+    r = tracker_alone(QUICKSTART, episodes=64)
+    assert r["episodes"] == 64 and 0.0 <= r["satisfaction"] <= 1.0 and 0.0 <= r["in_tube_throughout"] <= 1.0
+    assert r["reference_robustness"] > 0 and np.isfinite(r["robustness_min"])
+    with pytest.raises(SystemExit) as e:
+        main([])  # neither --configs nor --suite
+    assert e.value.code == 2
