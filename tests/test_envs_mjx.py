@@ -80,7 +80,10 @@ def test_mjx_turtlebot_stays_planar_and_finite_at_the_input_limits():
     # against mu g = 14.7: the wheels skid, and their contacts chatter (the chassis hops by up to
     # about 0.4 m on its vertical slide at 5 ms steps); bounded, and flat again when driving straight.
     env = envs.dynamics("turtlebot", "mjx", initial={"x": (2, 2), "y": (3, 3), "theta": (0.0, 0.0)})
-    acts = jnp.asarray(np.repeat(np.array([[1, 0], [1, 1], [1, -1], [-1, 1], [-1, 0]], np.float32), 20, 0))
+    # 20 steps of each, then 60 of reversing straight: how long the chatter takes to die out
+    # depends on the CPU's float rounding (about 15 steps on one machine, 35 on an AMD EPYC).
+    acts = jnp.asarray(np.repeat(np.array([[1, 0], [1, 1], [1, -1], [-1, 1], [-1, 0]], np.float32),
+                                 [20, 20, 20, 20, 60], 0))
     s = env.reset(jax.random.PRNGKey(0))
 
     def body(s, a):
@@ -90,7 +93,7 @@ def test_mjx_turtlebot_stays_planar_and_finite_at_the_input_limits():
     _, (x, z) = jax.jit(lambda s: jax.lax.scan(body, s, acts))(s)
     x, z = np.asarray(x), np.asarray(z)
     assert np.all(np.isfinite(x)) and np.abs(z).max() < 0.5
-    assert np.abs(z[:20]).max() < 0.01 and np.abs(z[-5:]).max() < 0.01
+    assert np.abs(z[:20]).max() < 0.01 and np.abs(z[-10:]).max() < 0.01
     speed = np.linalg.norm(x[19, :2] - x[18, :2]) / env.dt  # after 2 s of full speed ahead
     assert abs(speed - 15.0) < 0.5, speed
     assert abs(x[19, 2]) < 0.05  # straight: no yaw

@@ -149,3 +149,27 @@ def test_the_tracker_alone_benchmark():
     with pytest.raises(SystemExit) as e:
         main([])  # neither --configs nor --suite
     assert e.value.code == 2
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["box", "ball"]), st.integers(-2, 6))
+def test_the_exported_policys_feedback_is_the_envs(seed, kind, step):
+    """stt_rl.policy rebuilds tracked_input from policy.json's input set and policy.npz's tracker
+    arrays, in numpy and in jax (a box and a ball input set)."""
+    from stt_rl import policy as policy_mod
+
+    rng = np.random.default_rng(seed)
+    K, n, m = 4, 2, 3
+    tr = Tracker(rng.normal(size=(K + 1, n)).astype(np.float32), 2 * rng.normal(size=(K + 1, m)).astype(np.float32),
+                 rng.normal(size=(K + 1, m, n)).astype(np.float32))
+    s = BOX if kind == "box" else BALL
+    meta = {"input": s.describe(), "feedback": {"kind": "tvlqr"}}
+    arrays = {"feedback/states": tr.states, "feedback/inputs": tr.inputs, "feedback/gains": tr.gains}
+    u_of = policy_mod._feedback(meta, arrays, policy_mod._input_map(meta["input"]))
+    x = rng.normal(size=(5, n)).astype(np.float32)
+    a = rng.uniform(-1, 1, (5, m)).astype(np.float32)
+    k = np.full(5, step, np.int32)
+    want = np.asarray(tracked_input(tr, s, jnp.asarray(x), jnp.asarray(k), jnp.asarray(a)))
+    np.testing.assert_allclose(u_of(np, x, k, a), want, rtol=0, atol=2e-5)
+    np.testing.assert_allclose(np.asarray(u_of(jnp, jnp.asarray(x), jnp.asarray(k), jnp.asarray(a))), want,
+                               rtol=0, atol=2e-5)
