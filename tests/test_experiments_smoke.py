@@ -78,3 +78,21 @@ def test_minimal_quickstart_config_trains_to_satisfaction(tmp_path):
     tube = json.load(open(out / "tube.json"))
     assert tube["reference"]["peak_input_ratio"] <= 0.85 + 1e-6  # the planned reference's inputs
     assert ev["episodes"] == 200 and ev["satisfaction"] == 1.0, ev["satisfaction"]
+
+
+@pytest.mark.parametrize("path", sorted(glob.glob(os.path.join(ROOT, "experiments", "minimal", "*.toml"))),
+                         ids=lambda p: os.path.basename(p))
+def test_the_minimal_case_configs_are_minimal(path):
+    """experiments/minimal/*.toml: the case studies from the env's name, the spec, the tube's
+    shape and out_dir alone (README, "Case studies"); each loads, its spec file resolves."""
+    import tomllib
+
+    from stt_rl import task as task_mod
+
+    with open(path, "rb") as f:
+        doc = tomllib.load(f)
+    assert {k: sorted(v) for k, v in doc.items()} == {"env": ["name"], "spec": ["path"], "tube": ["shape"],
+                                                      "run": ["out_dir"]}
+    cfg = task_mod.load_config(path)
+    spec = task_mod.spec_of(cfg)
+    assert cfg.tube.plan is not False and spec.horizon > 0 and cfg.aids.reference_feedback is None
