@@ -199,13 +199,11 @@ class SACConfig:
     init_alpha: float = 1.0
     """Initial temperature."""
     actor_starts: Optional[int] = None
-    """Transitions after which the actor and the temperature first update: until then the critic
-    learns alone (a critic burn-in, as residual policy learning does), so the actor's first
-    gradients come from a critic that has seen its data. 0: from learning_starts. Default: 0, or
-    run.eval_every with aids.reference_feedback (the first evaluation judges the tracker itself)."""
+    """Transitions after which the actor and the temperature first update (the critic learns alone
+    before: a burn-in). 0: from learning_starts. Default: run.eval_every with
+    aids.reference_feedback (the first evaluation judges the tracker itself), else 0."""
     actor_zero_init: Optional[bool] = None
-    """Start the actor's mean head at zero: the initial deterministic action is 0 (with
-    aids.reference_feedback: the reference's tracker alone). Default: aids.reference_feedback."""
+    """The actor's mean head starts at zero (a zero first action). Default: aids.reference_feedback."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True

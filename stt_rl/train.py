@@ -218,10 +218,9 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     already holds one) or, with `resume`, the continuation of the run there from its last
     checkpoint. `t_start`: the clock's zero (default: this module's import); `clock`: the phase
     clock to go on with (default: a new one from `t_start`, its first phase "start"); `prepare`:
-    callables run in a thread once training starts, under its XLA work (the final evaluation's
-    imports). Returns env_steps, reached_satisfaction, wall_time_s, timings (the phases, also in
-    TIMINGS_FILE) and the session that ``evaluate_run`` may reuse (None unless the final
-    evaluation has as many rollouts as the in-training ones)."""
+    callables run in a thread under the training (the final evaluation's imports). Returns
+    env_steps, reached_satisfaction, wall_time_s, timings (the phases, also in TIMINGS_FILE) and
+    the session ``evaluate_run`` may reuse (None unless it evaluates as many rollouts)."""
     t_start = T_START if t_start is None else t_start
     if clock is None:
         clock = timings.PhaseClock(t_start)
@@ -244,8 +243,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     task = task_mod.build_task(cfg, run_dir if resume else None, clock.mark)
     cfg = task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
-    # The evaluator keeps the trajectories when the final evaluation has as many rollouts: that
-    # one (stt_rl.evaluate) is then the same program, which the compile cache holds by then.
+    # With as many rollouts as the final evaluation's, it keeps the trajectories and serves it too.
     same_eval = cfg.run.eval_episodes == cfg.run.final_eval_episodes
     evaluate, eval_times = task_mod.build_evaluator(cfg, task, trainer, keep_trajectories=same_eval)
     os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
@@ -423,9 +421,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     clock.mark("logging")
     mgr.close()  # waits for the last checkpoint's write
     clock.mark("checkpoints")
-    # The final evaluation in this process (stt_rl.evaluate.evaluate_run) reuses the run as built
-    # and, with as many rollouts, the evaluator as traced and compiled (1.2 s of building and the
-    # evaluator's trace on the quick start, 2-core CPU).
+    # The final evaluation (evaluate_run) reuses the run and, with as many rollouts, the evaluator.
     session = EvalSession(task, trainer, evaluate, eval_times, cfg.run.eval_episodes, state, chunk) if same_eval else None
     return {"env_steps": chunk * per_chunk, "reached_satisfaction": reached, "wall_time_s": wall(),
             "timings": write_timings(run_dir, clock), "session": session}

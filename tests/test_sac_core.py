@@ -196,24 +196,34 @@ def test_action_repeat_holds_actions_and_counts_env_steps(env):
     assert make_train(CFG, env, chunk_iterations=2).action_repeat == 1
 
 
-def test_sac_update_matches_the_losses_by_hand(env, trained):
-    """One sac_update: the critic, actor and temperature losses it reports are those of
-    stt_rl.sac.losses on the same batch, and the targets move by tau towards the new critics."""
+def _one_update(trained, seed: int):
+    """(learner, params of seed 0 of the trained state, a random batch of 32, eps_pi, eps_next)
+    for one sac_update by hand."""
     import optax
 
-    from stt_rl.sac import Batch, Learner, SACParams, losses, sac_update
+    from stt_rl.sac import Batch, Learner, SACParams
 
     tr, state, _ = trained
     first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
     p = SACParams(first(state.actor_params), first(state.critic_params), first(state.target_critic_params),
                   state.log_alpha[0], first(state.actor_opt), first(state.critic_opt), first(state.alpha_opt))
-    k = jax.random.split(jax.random.PRNGKey(5), 5)
+    k = jax.random.split(jax.random.PRNGKey(seed), 5)
     B = 32
     batch = Batch(jax.random.normal(k[0], (B, 2)), jnp.tanh(jax.random.normal(k[1], (B, 1))),
                   jax.random.normal(k[2], (B,)), jnp.ones((B,)), jax.random.normal(k[3], (B, 2)))
     eps_pi, eps_next = jax.random.normal(k[4], (2, B, 1))
     learner = Learner(tr.actor, tr.critic, optax.adam(CFG.learning_rate), optax.adam(CFG.learning_rate),
                       optax.adam(CFG.learning_rate), 0.97, CFG.tau, -1.0)
+    return learner, p, batch, eps_pi, eps_next
+
+
+def test_sac_update_matches_the_losses_by_hand(env, trained):
+    """One sac_update: the critic, actor and temperature losses it reports are those of
+    stt_rl.sac.losses on the same batch, and the targets move by tau towards the new critics."""
+    from stt_rl.sac import losses, sac_update
+
+    tr, _, _ = trained
+    learner, p, batch, eps_pi, eps_next = _one_update(trained, 5)
     new, m = sac_update(learner, p, batch, eps_pi, eps_next)
     alpha = jnp.exp(p.log_alpha)
     y = losses.soft_target(tr.actor, tr.critic, p.actor, p.target_critic, batch.next_obs, batch.reward,
@@ -234,21 +244,9 @@ def test_sac_update_matches_the_losses_by_hand(env, trained):
 def test_a_critic_burn_in_keeps_the_actor_and_the_temperature(env, trained):
     """sac_update(train_actor=False) (sac.actor_starts) moves the critic exactly as a full update
     does and leaves the actor, its optimizer and the temperature as they were."""
-    import optax
+    from stt_rl.sac import sac_update
 
-    from stt_rl.sac import Batch, Learner, SACParams, sac_update
-
-    tr, state, _ = trained
-    first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
-    p = SACParams(first(state.actor_params), first(state.critic_params), first(state.target_critic_params),
-                  state.log_alpha[0], first(state.actor_opt), first(state.critic_opt), first(state.alpha_opt))
-    k = jax.random.split(jax.random.PRNGKey(6), 5)
-    B = 32
-    batch = Batch(jax.random.normal(k[0], (B, 2)), jnp.tanh(jax.random.normal(k[1], (B, 1))),
-                  jax.random.normal(k[2], (B,)), jnp.ones((B,)), jax.random.normal(k[3], (B, 2)))
-    eps_pi, eps_next = jax.random.normal(k[4], (2, B, 1))
-    learner = Learner(tr.actor, tr.critic, optax.adam(CFG.learning_rate), optax.adam(CFG.learning_rate),
-                      optax.adam(CFG.learning_rate), 0.97, CFG.tau, -1.0)
+    learner, p, batch, eps_pi, eps_next = _one_update(trained, 6)
     full, _ = sac_update(learner, p, batch, eps_pi, eps_next)
     held, _ = jax.jit(lambda f: sac_update(learner, p, batch, eps_pi, eps_next, train_actor=f))(jnp.asarray(False))
     same = lambda a, b: jax.tree.map(lambda u, v: np.testing.assert_array_equal(np.asarray(u), np.asarray(v)), a, b)  # noqa: E731
