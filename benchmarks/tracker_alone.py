@@ -29,6 +29,7 @@ sys.path.insert(0, ROOT)
 
 from stt_rl import stl  # noqa: E402
 from stt_rl import task as task_mod  # noqa: E402
+from stt_rl.evaluator import rollout, tube_inside  # noqa: E402
 
 
 def tracker_alone(config: str, episodes: int = 1000, seed: int = 0) -> dict:
@@ -47,30 +48,15 @@ def tracker_alone(config: str, episodes: int = 1000, seed: int = 0) -> dict:
         plain = cfg.replace(aids=dataclasses.replace(cfg.aids, tube_features=False, reference_input=False,
                                                      tube_lookahead=()))
         env = task_mod.make_env(plain, spec, tube, training=False, env_cfg=env_cfg)
-    n, T, m = len(env.state_names), int(env.num_steps), int(env.action_size)
-
-    @jax.jit
-    def rollouts(key):
-        s0 = jax.vmap(env.reset)(jax.random.split(key, episodes))
-
-        def body(s, _):
-            s = jax.vmap(env.step)(s, jnp.zeros((episodes, m), jnp.float32))
-            return s, s.obs[:, :n]
-
-        _, xs = jax.lax.scan(body, s0, None, length=T)
-        return jnp.swapaxes(jnp.concatenate([s0.obs[None, :, :n], xs]), 0, 1)
-
-    xs = np.asarray(rollouts(jax.random.PRNGKey(seed)))
+    T, m = int(env.num_steps), int(env.action_size)
+    zero = lambda params, obs: jnp.zeros(obs.shape[:-1] + (m,), jnp.float32)  # noqa: E731
+    out = jax.jit(lambda keys: rollout(env, zero, None, keys, T))(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    xs = np.asarray(out["states"])
     names = tuple(env.state_names)
     signal = xs[..., [names.index(v) for v in spec.variables]]
     rho = np.asarray(stl.robustness(spec.formula, signal, float(env.dt), variables=tuple(spec.variables),
                                     until=cfg.spec.until))
-    a, b = tube.at_np(np.arange(T + 1) * float(env.dt))
-    z = xs[..., [names.index(v) for v in tube.variables]]
-    if tube.shape == "rect":
-        inside = np.all((z >= a[None]) & (z <= b[None]), -1)
-    else:
-        inside = np.linalg.norm(z - a[None], axis=-1) <= np.reshape(b, (1, -1))
+    inside = np.asarray(tube_inside(tube, jnp.asarray(xs), jnp.arange(T + 1) * np.float32(env.dt), names))
     return {"config": config, "tube_time_s": t_tube, "episodes": episodes, "seed": seed,
             "satisfaction": float(np.mean(rho > 0)), "robustness_min": float(rho.min()),
             "robustness_median": float(np.median(rho)), "in_tube_throughout": float(np.mean(inside.all(1))),
