@@ -269,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
                     ph = rec["timings"]["phases_s"]
                     print("  " + ", ".join(f"{k} {v:.1f}" for k, v in ph.items() if v >= 0.05)
                           + f"; compile by program {rec['timings']['compile_s']}; cpu "
-                          f"{rec.get('process_cpu_s', 0):.1f} s; load {rec['loadavg_1min']}",
+                          f"{rec.get('process_cpu_s', 0):.1f} s; load {rec.get('loadavg_1min')}",
                           file=sys.stderr, flush=True)
                 runs.append(rec)
             rows.append({"config": os.path.relpath(c, ROOT), "name": stem, **summarize_config(runs),

@@ -23,7 +23,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -37,6 +36,7 @@ from stt_rl import config as config_mod
 from stt_rl import plot
 from stt_rl import task as task_mod
 from stt_rl import timings
+from stt_rl.rundir import check_out_dir, resume_state
 from stt_rl.evaluate import EvalSession, OneLineParser, evaluate_run
 from stt_rl.evaluator import TRAJECTORY_KEYS, summarize
 
@@ -147,60 +147,51 @@ def _diverged(what: str, blown: float, total: float, env_steps: int) -> Diverged
         f"(env.overrides)")
 
 
-def check_out_dir(run_dir: str, key: str = "run.out_dir") -> None:
-    """A ConfigError naming `key` unless the run directory `run_dir` exists as a writable
-    directory or can be made: tried by writing a temporary file in it (or in its nearest existing
-    parent), removed at once, so a failed check leaves nothing behind."""
-    if not str(run_dir).strip():
-        raise config_mod.ConfigError(f"{key}: empty; expected the run directory's path")
-    path = os.path.abspath(run_dir)
-    if os.path.exists(path) and not os.path.isdir(path):
-        raise config_mod.ConfigError(f"{key}: {run_dir} is a file, not a directory")
-    probe = path
-    while not os.path.exists(probe):
-        probe = os.path.dirname(probe)
-    if not os.path.isdir(probe):
-        raise config_mod.ConfigError(f"{key}: cannot create {run_dir}: {probe} is a file, not a directory")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".stt-rl-write-test-", dir=probe)
-    except OSError as e:
-        where = run_dir if probe == path else f"{run_dir} (in {probe})"
-        raise config_mod.ConfigError(f"{key}: cannot write to {where}: {e.strerror or e}") from None
-    os.close(fd)
-    os.remove(tmp)
+def _ready(future, clock):
+    """Wait for the evaluator's compilation (once); None after."""
+    if future is not None:
+        clock.mark("logging")
+        future.result()
+        clock.mark("compilation", "evaluator")
+    return None
 
 
-def _resume_state(mgr, trainer, run_dir: str, per_chunk: int):
-    """(state, chunk, meta) of the run's newest intact checkpoint, or (None, 0, {}) when there is
-    none (killed before its first: it starts over). What a killed save left half-written is
-    removed; checkpoints newer than the one restored (unreadable ones) are deleted, since the run
-    writes them again; a meta that disagrees with its checkpoint is refused."""
-    for name in mgr.discard_partial():
-        print(f"warning: removed a half-written checkpoint of the stopped run ({name})", file=sys.stderr)
-    if not mgr.steps():
-        print(f"{run_dir}: no complete checkpoint (the run stopped before its first): starting it "
-              "over", file=sys.stderr)
-        return None, 0, {}
-    state, step = mgr.restore(trainer, which="last")
-    for s in sorted(mgr.steps()):
-        if s > step:
-            mgr.manager.delete(s)
-            print(f"warning: deleted unreadable checkpoint {s}; the run writes it again",
-                  file=sys.stderr)
-    meta = mgr.meta(step)
-    where = f"--resume {run_dir}: checkpoint {step}"
-    try:
-        chunk, env_steps = int(meta["chunk"]), int(meta["env_steps"])
-    except (KeyError, TypeError, ValueError):
-        raise ckpt.CheckpointError(f"{where}: its meta lacks an integer chunk and env_steps "
-                                   f"({meta!r})") from None
-    held = int(np.asarray(jax.device_get(state.step)).reshape(-1)[0]) * per_chunk // trainer.chunk_iterations
-    if chunk != step or env_steps != chunk * per_chunk or held != env_steps:
-        raise ckpt.CheckpointError(
-            f"{where}: its meta (chunk {chunk}, env_steps {env_steps}) disagrees with the checkpoint "
-            f"(chunk {step}, {held} env steps in its state): the meta was edited, or the config "
-            f"changed; restore them, or start a new run.out_dir")
-    return state, chunk, meta
+def _evaluation(row: dict, evaluate, trainer, state, cfg, env_steps: int, clock):
+    """Evaluate every seed's policy of `state` (``run.eval_episodes`` rollouts, judged by the
+    monitor) into `row`'s eval_ columns; returns (per-seed summaries, every seed at 100%)."""
+    with clock.phase("evaluation", "evaluator"):
+        sums = [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s),
+                                                            _eval_key(cfg.run.seed, env_steps)))))
+                for s in range(trainer.num_seeds)]
+    mean = lambda k: float(np.mean([s.get(k, math.nan) for s in sums]))  # noqa: E731
+    row.update(eval_satisfaction=mean("satisfaction"), eval_robustness_mean=mean("robustness_mean"),
+               eval_robustness_min=mean("robustness_min"), eval_tube_fraction=mean("tube_fraction_mean"),
+               eval_input_ratio_max=mean("input_ratio_max"), eval_nonfinite=mean("nonfinite_episodes"))
+    row["env_steps"] = env_steps
+    return sums, min(s["satisfaction"] for s in sums) >= 1.0
+
+
+def _write_rows(metrics_path: str, seeds_path, row: dict, sums, seed: int) -> None:
+    """Append `row` to metrics.csv, and with an evaluation's per-seed `sums` their rows to
+    seeds.csv (seed i is run.seed + i)."""
+    with open(metrics_path, "a", newline="") as f:
+        csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
+    if seeds_path and sums is not None:
+        with open(seeds_path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=SEED_COLUMNS)
+            for i, sm in enumerate(sums):
+                w.writerow({"env_steps": row["env_steps"], "wall_time_s": _fmt(row["wall_time_s"]),
+                            "seed": seed + i, "eval_satisfaction": _fmt(float(sm["satisfaction"])),
+                            "eval_robustness_mean": _fmt(float(sm["robustness_mean"])),
+                            "eval_robustness_min": _fmt(float(sm["robustness_min"]))})
+
+
+def _save(mgr, chunk: int, state, meta: dict, row: dict, cfg, clock) -> None:
+    """Checkpoint `state` at `chunk` with its evaluation in the meta (the best one is chosen by it)."""
+    meta = dict(meta, eval_satisfaction=row["eval_satisfaction"], eval_robustness_mean=row["eval_robustness_mean"],
+                eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
+    with clock.phase("checkpoints"):
+        mgr.save(chunk, state, meta)
 
 
 def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
@@ -268,8 +259,13 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     key = jax.random.PRNGKey(cfg.run.seed)
     abstract = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
                             jax.eval_shape(trainer.init, key), trainer.state_shardings)
-    # The chunk first: its compilation is the longest, and the others fit beside it.
-    chunk_ready = compile_pool.submit(trainer.train_chunk.lower(abstract).compile)
+    # The policy starts as the planned reference's tracker (aids.reference_feedback with a zero
+    # correction, sac.actor_zero_init): that controller is judged before any training, and where
+    # it satisfies every rollout a run that stops there never traces the chunk at all.
+    judge_start = not resume and bool(cfg.aids.reference_feedback and cfg.sac.actor_zero_init)
+    lower_chunk = lambda: compile_pool.submit(trainer.train_chunk.lower(abstract).compile)  # noqa: E731
+    # Else the chunk first: its compilation is the longest, and the others fit beside it.
+    chunk_ready = None if judge_start and cfg.run.stop_at_satisfaction else lower_chunk()
     init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
     # The evaluator's parameters: one seed's actor, laid out as the state's (replicated).
     params = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape[1:], a.dtype, sharding=sh),
@@ -279,9 +275,10 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     clock.mark("build")
     wall_offset = 0.0
     state = None
+    reached = False
     if resume:
         try:
-            state, chunk, meta = _resume_state(mgr, trainer, run_dir, per_chunk)
+            state, chunk, meta = resume_state(mgr, trainer, run_dir, per_chunk)
         except ckpt.CheckpointError:
             mgr.close()
             raise
@@ -309,8 +306,23 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 with open(seeds_path, "w", newline="") as f:
                     csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
         last_sat = None
-    chunk_ready.result()
-    clock.mark("compilation", "chunk")
+    if judge_start and state is not None:
+        eval_ready = _ready(eval_ready, clock)
+        row = {k: None for k in METRIC_COLUMNS}
+        sums, reached = _evaluation(row, evaluate, trainer, state, cfg, 0, clock)
+        last_sat = row["eval_satisfaction"]
+        row["wall_time_s"] = wall_offset + time.time() - t_start
+        if lead:
+            _write_rows(metrics_path, seeds_path, row, sums, cfg.run.seed)
+        _save(mgr, 0, state, {"chunk": 0, "env_steps": 0}, row, cfg, clock)
+        print(f"the reference's tracker alone (the policy's zero correction): satisfaction "
+              f"{100 * last_sat:.1f}% over {cfg.run.eval_episodes} rollouts", file=sys.stderr)
+    stop = reached and cfg.run.stop_at_satisfaction
+    if chunk_ready is None and not stop:
+        chunk_ready = lower_chunk()
+    if chunk_ready is not None:
+        chunk_ready.result()
+        clock.mark("compilation", "chunk")
     for f in prepare:  # Python under the chunks' XLA work, which releases the GIL
         compile_pool.submit(f)
 
@@ -319,9 +331,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     t_run = time.time()
     wall = lambda: wall_offset + time.time() - t_start
     t_prev, upd_prev, chunk_start = time.time(), None, chunk
-    reached = False
     episodes_seen = blown_seen = 0.0
-    while chunk < total_chunks:
+    if stop:
+        print(f"spec satisfied on every evaluation rollout before training, "
+              f"{row['wall_time_s']:.1f} s after the start", file=sys.stderr)
+    while chunk < total_chunks and not stop:
         with clock.phase("training", "chunk"):
             state, m = trainer.train_chunk(state)
             m = {k: float(np.mean(np.asarray(v))) for k, v in jax.device_get(m).items()}
@@ -340,37 +354,12 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         is_eval = chunk % eval_every_chunks == 0 or chunk == total_chunks
         meta = {"chunk": chunk, "env_steps": env_steps}
         if is_eval:
-            if eval_ready is not None:
-                clock.mark("logging")
-                eval_ready.result()
-                clock.mark("compilation", "evaluator")
-                eval_ready = None
-            with clock.phase("evaluation", "evaluator"):
-                sums = [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s),
-                                                                    _eval_key(cfg.run.seed, env_steps)))))
-                        for s in range(trainer.num_seeds)]
-            ev = {k: float(np.mean([s[k] for s in sums])) for k in
-                  ("satisfaction", "robustness_mean", "robustness_min", "input_ratio_max")}
-            ev["tube_fraction"] = float(np.mean([s.get("tube_fraction_mean", math.nan) for s in sums]))
-            row["eval_nonfinite"] = float(np.mean([s["nonfinite_episodes"] for s in sums]))
-            sat_all = min(s["satisfaction"] for s in sums)
-            row.update(eval_satisfaction=ev["satisfaction"], eval_robustness_mean=ev["robustness_mean"],
-                       eval_robustness_min=ev["robustness_min"], eval_tube_fraction=ev["tube_fraction"],
-                       eval_input_ratio_max=ev["input_ratio_max"])
-            last_sat = ev["satisfaction"]
-            reached = sat_all >= 1.0
+            eval_ready = _ready(eval_ready, clock)
+            sums, reached = _evaluation(row, evaluate, trainer, state, cfg, env_steps, clock)
+            last_sat = row["eval_satisfaction"]
         row["wall_time_s"] = wall()
         if lead:
-            with open(metrics_path, "a", newline="") as f:
-                csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writerow({k: _fmt(row[k]) for k in METRIC_COLUMNS})
-            if seeds_path and is_eval:  # seed i is run.seed + i
-                with open(seeds_path, "a", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=SEED_COLUMNS)
-                    for i, sm in enumerate(sums):
-                        w.writerow({"env_steps": env_steps, "wall_time_s": _fmt(row["wall_time_s"]),
-                                    "seed": cfg.run.seed + i, "eval_satisfaction": _fmt(float(sm["satisfaction"])),
-                                    "eval_robustness_mean": _fmt(float(sm["robustness_mean"])),
-                                    "eval_robustness_min": _fmt(float(sm["robustness_min"]))})
+            _write_rows(metrics_path, seeds_path, row, sums if is_eval else None, cfg.run.seed)
         if tb_import is not None and writer is None:
             writer = tb_import.result()(os.path.join(run_dir, "tb"),
                                         purge_step=chunk_start * per_chunk if resume else None)
@@ -394,11 +383,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         # The row goes first: a kill between the two leaves a row past the last checkpoint, which
         # --resume truncates; the other order could lose the checkpoint's own row.
         if is_eval:
-            meta.update(eval_satisfaction=row["eval_satisfaction"],
-                        eval_robustness_mean=row["eval_robustness_mean"],
-                        eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
-            with clock.phase("checkpoints"):
-                mgr.save(chunk, state, meta)
+            _save(mgr, chunk, state, meta, row, cfg, clock)
         if cfg.run.progress and lead:
             done_frac = chunk / total_chunks
             rate = (chunk - chunk_start) * per_chunk / max(time.time() - t_run, 1e-9)

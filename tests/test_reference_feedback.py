@@ -173,3 +173,35 @@ def test_the_exported_policys_feedback_is_the_envs(seed, kind, step):
     np.testing.assert_allclose(u_of(np, x, k, a), want, rtol=0, atol=2e-5)
     np.testing.assert_allclose(np.asarray(u_of(jnp, jnp.asarray(x), jnp.asarray(k), jnp.asarray(a))), want,
                                rtol=0, atol=2e-5)
+
+
+def test_the_tracker_is_judged_before_training(tmp_path):
+    """With the feedback and a zero correction the run evaluates its controller at 0 env steps
+    (a row and a checkpoint): a run that stops at satisfaction and finds the tracker enough
+    never compiles the training chunk; otherwise training goes on from there."""
+    import csv
+    import json
+
+    from stt_rl.train import main
+
+    tiny = [f"tube.path={TUBE}", "sac.num_envs=16", "sac.batch_size=32", "sac.hidden_sizes=[16,16]",
+            "sac.learning_starts=800", "sac.buffer_size=20000", "run.eval_every=1600", "run.log_every=800",
+            "run.eval_episodes=50", "run.final_eval_episodes=50", "--no-eval"]
+
+    def rows(out):
+        with open(out / "metrics.csv", newline="") as f:
+            return list(csv.DictReader(f))
+
+    out = tmp_path / "stop"
+    assert main([QUICKSTART, *tiny, f"run.out_dir={out}"]) == 0
+    (r0,) = rows(out)  # the tracker satisfies the quick start: nothing else
+    assert r0["env_steps"] == "0" and float(r0["eval_satisfaction"]) == 1.0 and r0["critic_loss"] == ""
+    assert "chunk" not in json.loads((out / "timings.json").read_text())["compile_s"]
+    assert sorted(os.listdir(out / "checkpoints")) == ["0"]
+
+    out = tmp_path / "on"
+    assert main([QUICKSTART, *tiny, "run.stop_at_satisfaction=false", "run.total_steps=1600",
+                 f"run.out_dir={out}"]) == 0
+    r = rows(out)
+    assert [x["env_steps"] for x in r] == ["0", "800", "1600"] and r[0]["eval_satisfaction"] == "1.0"
+    assert sorted(os.listdir(out / "checkpoints")) == ["0", "2"]

@@ -176,3 +176,26 @@ def test_reread_joins_results_and_reads_the_tube_times_again(tmp_path):
     assert s["runs"][0]["status"] == "reached" and s["runs"][0]["tube_time_s"] == 19.0  # b replaced a; re-read
     assert s["summary"]["tube_time_median_s"] == 19.0 and out["wall_s"] == 20.0
     assert "--reread" in (tmp_path / "j.md").read_text()
+
+
+def test_partial_results_survive_a_stopped_suite(tmp_path, monkeypatch):
+    """The results so far are written after every spec, so a suite killed mid-way keeps them."""
+    first, second = NAMES[:2]
+    rec = {"seed": 0, "run_dir": str(tmp_path), "reached": True, "time_to_100_s": 5.0, "tube_time_s": 1.0,
+           "final_satisfaction": 1.0, "last_eval_satisfaction": 1.0, "input_ratio_max": 0.5, "status": "reached"}
+
+    def fake_run_spec(name, *args, **kwargs):
+        if name == second:
+            raise KeyboardInterrupt  # the budget's kill, as the outer timeout would
+        return [dict(rec)]
+
+    monkeypatch.setattr(suite, "run_spec", fake_run_spec)
+    monkeypatch.setattr(suite, "machine_info", lambda: {})
+    out = tmp_path / "s.json"
+    with pytest.raises(KeyboardInterrupt):
+        suite.main(["--only", f"{first},{second}", "--seeds", "0", "--runs-dir", str(tmp_path / "r"),
+                    "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert data["complete"] is False and [s["name"] for s in data["specs"]] == [first]
+    assert data["specs"][0]["summary"]["seeds_at_100"] == 1
+    assert "partial: 1 specs so far" in out.with_suffix(".md").read_text()

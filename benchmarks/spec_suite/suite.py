@@ -282,6 +282,8 @@ def markdown(result: dict) -> str:
         + (f"; {result['jobs']} specs at a time" if result.get("jobs", 1) > 1 else "")
         + (f"; overrides `{' '.join(result['overrides'])}`" if result["overrides"] else "; the configs' defaults"),
     ]
+    if result.get("complete") is False:
+        lines.append(f"- partial: {len(result['specs'])} specs so far (the suite was still running or was stopped)")
     if result.get("reread"):
         lines.append(f"- joined from {len(result['reread']['from'])} results files, the tube times read again from "
                      f"the run directories (`--reread`)")
@@ -346,15 +348,19 @@ def reread(paths: Sequence[str], out: Path) -> dict:
     return write_results(result, out)
 
 
-def write_results(result: dict, out: Path) -> dict:
-    """`result` as JSON at `out` and its markdown table beside it (.md), printed too."""
+def write_results(result: dict, out: Path, quiet: bool = False) -> dict:
+    """`result` as JSON at `out` and its markdown table beside it (.md), each replaced atomically;
+    the table printed too unless ``quiet`` (the partial results written after each spec)."""
     result = _jsonable(result)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
     md = markdown(result)
-    out.with_suffix(".md").write_text(md)
-    print(md)
-    print(f"wrote {out} and {out.with_suffix('.md')}", file=sys.stderr)
+    for path, text in ((out, json.dumps(result, indent=1) + "\n"), (out.with_suffix(".md"), md)):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    if not quiet:
+        print(md)
+        print(f"wrote {out} and {out.with_suffix('.md')}", file=sys.stderr)
     return result
 
 
@@ -433,26 +439,42 @@ def main(argv: Sequence[str] | None = None) -> dict:
         return {"name": n, "config": str((SPECS_DIR / f"{n}.toml").relative_to(ROOT)), **spec_info(n),
                 "summary": summarize(runs), "runs": runs}
 
+    command = "python -m benchmarks.spec_suite " + " ".join(shlex.quote(x) for x in (argv if argv is not None
+                                                                                       else sys.argv[1:]))
+
+    def result_of(specs: list[dict], complete: bool) -> dict:
+        order = {n: i for i, n in enumerate(selected)}
+        specs = sorted(specs, key=lambda s: order[s["name"]])
+        return {
+            "benchmark": "spec_suite", "schema_version": 1, "quick": a.quick, "command": command,
+            "complete": complete, "seeds": seeds, "jobs": a.jobs, "budget_s": budget,
+            "final_eval_grace_s": a.final_eval_grace_s, "vmap_seeds": a.vmap_seeds,
+            "compile_cache": a.compile_cache, "overrides": overrides, "wall_s": time.time() - t0, "machine": machine,
+            "summary": {s["name"]: f"{s['summary']['seeds_at_100']}/{s['summary']['seeds']} at 100%, median "
+                        + ("not reached" if s["summary"]["time_to_100_median_s"] is None
+                           else f"{s['summary']['time_to_100_median_s']:.1f} s") for s in specs},
+            "counts": {k: sum(r["status"] == k for s in specs for r in s["runs"]) for k in STATUSES},
+            "specs": specs,
+        }
+
+    specs: list[dict] = []
+
+    def done(spec: dict) -> None:  # the results so far, written after every spec: a killed suite keeps them
+        specs.append(spec)
+        if len(specs) < len(selected):
+            write_results(result_of(specs, complete=False), out, quiet=True)
+
     try:
         if a.jobs == 1:
-            specs = [one(n) for n in selected]
+            for n in selected:
+                done(one(n))
         else:  # each run is a subprocess: threads only wait on them
-            from concurrent.futures import ThreadPoolExecutor
+            from concurrent.futures import ThreadPoolExecutor, as_completed
             with ThreadPoolExecutor(a.jobs) as pool:
-                specs = list(pool.map(one, selected))
+                for f in as_completed([pool.submit(one, n) for n in selected]):
+                    done(f.result())
     finally:
         if tmp and not a.runs_dir:
             shutil.rmtree(tmp / "runs", ignore_errors=True)
-    result = {
-        "benchmark": "spec_suite", "schema_version": 1, "quick": a.quick,
-        "command": "python -m benchmarks.spec_suite " + " ".join(shlex.quote(x) for x in (argv if argv is not None
-                                                                                          else sys.argv[1:])),
-        "seeds": seeds, "jobs": a.jobs, "budget_s": budget, "final_eval_grace_s": a.final_eval_grace_s, "vmap_seeds": a.vmap_seeds,
-        "compile_cache": a.compile_cache, "overrides": overrides, "wall_s": time.time() - t0, "machine": machine,
-        "summary": {s["name"]: f"{s['summary']['seeds_at_100']}/{s['summary']['seeds']} at 100%, median "
-                    + ("not reached" if s["summary"]["time_to_100_median_s"] is None
-                       else f"{s['summary']['time_to_100_median_s']:.1f} s") for s in specs},
-        "counts": {k: sum(r["status"] == k for s in specs for r in s["runs"]) for k in STATUSES},
-        "specs": specs,
-    }
+    result = result_of(specs, complete=True)
     return write_results(result, out)
