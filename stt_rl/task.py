@@ -298,10 +298,10 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
     until = kw.get("until", "paper")
 
-    def plan_for(s):
-        return plan.plan_tube(s, bare, shape=kw.get("shape", "rect"), variables=kw.get("variables"),
+    def plan_for(s, reference=None, variables=None):
+        return plan.plan_tube(s, bare, shape=kw.get("shape", "rect"), variables=variables or kw.get("variables"),
                               settings=settings, until=until, margin_share=float(cfg.tube.margin_share),
-                              milp=milp, widen=bool(cfg.tube.widen))
+                              milp=milp, widen=bool(cfg.tube.widen), reference=reference)
 
     seconds = float(env_cfg.dt) if cfg.tube.dwell is None else float(cfg.tube.dwell)
     if seconds <= 0:

@@ -156,19 +156,33 @@ def _ready(future, clock):
     return None
 
 
+def _summaries(evaluate, trainer, state, key, clock) -> list:
+    """Each seed's policy of `state` evaluated from the initial states drawn by `key`."""
+    with clock.phase("evaluation", "evaluator"):
+        return [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s), key))))
+                for s in range(trainer.num_seeds)]
+
+
 def _evaluation(row: dict, evaluate, trainer, state, cfg, env_steps: int, clock):
     """Evaluate every seed's policy of `state` (``run.eval_episodes`` rollouts, judged by the
-    monitor) into `row`'s eval_ columns; returns (per-seed summaries, every seed at 100%)."""
-    with clock.phase("evaluation", "evaluator"):
-        sums = [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s),
-                                                            _eval_key(cfg.run.seed, env_steps)))))
-                for s in range(trainer.num_seeds)]
+    monitor) into `row`'s eval_ columns; returns (per-seed summaries, every seed at 100%). With
+    ``run.stop_at_satisfaction`` a second evaluation from other initial states must agree (a
+    policy failing 1 start in 1000 passes one evaluation 37% of the time, two 14%)."""
+    key = _eval_key(cfg.run.seed, env_steps)
+    sums = _summaries(evaluate, trainer, state, key, clock)
     mean = lambda k: float(np.mean([s.get(k, math.nan) for s in sums]))  # noqa: E731
     row.update(eval_satisfaction=mean("satisfaction"), eval_robustness_mean=mean("robustness_mean"),
                eval_robustness_min=mean("robustness_min"), eval_tube_fraction=mean("tube_fraction_mean"),
                eval_input_ratio_max=mean("input_ratio_max"), eval_nonfinite=mean("nonfinite_episodes"))
     row["env_steps"] = env_steps
-    return sums, min(s["satisfaction"] for s in sums) >= 1.0
+    reached = min(s["satisfaction"] for s in sums) >= 1.0
+    if reached and cfg.run.stop_at_satisfaction:
+        again = min(s["satisfaction"] for s in _summaries(evaluate, trainer, state, jax.random.fold_in(key, 1), clock))
+        if again < 1.0:
+            print(f"an evaluation from other initial states found {100 * again:.1f}% satisfied: training on",
+                  file=sys.stderr)
+        reached = again >= 1.0
+    return sums, reached
 
 
 def _write_rows(metrics_path: str, seeds_path, row: dict, sums, seed: int) -> None:

@@ -205,3 +205,35 @@ def test_the_tracker_is_judged_before_training(tmp_path):
     r = rows(out)
     assert [x["env_steps"] for x in r] == ["0", "800", "1600"] and r[0]["eval_satisfaction"] == "1.0"
     assert sorted(os.listdir(out / "checkpoints")) == ["0", "2"]
+
+
+def test_a_stop_at_satisfaction_is_confirmed_from_other_starts(monkeypatch):
+    """An evaluation at 100% stops the run only if a second one, from other initial states (its
+    own key), agrees; without run.stop_at_satisfaction no second evaluation is made."""
+    import types
+
+    from stt_rl import train as train_mod
+
+    def run(sats, stop):
+        keys = []
+
+        def fake(evaluate, trainer, state, key, clock):
+            keys.append(np.asarray(key))
+            s = sats[len(keys) - 1]
+            return [{"satisfaction": s, "robustness_mean": 0.1, "robustness_min": 0.0,
+                     "input_ratio_max": 0.5, "nonfinite_episodes": 0.0}]
+
+        monkeypatch.setattr(train_mod, "_summaries", fake)
+        cfg = types.SimpleNamespace(run=types.SimpleNamespace(seed=0, stop_at_satisfaction=stop))
+        row = {}
+        _, reached = train_mod._evaluation(row, None, None, None, cfg, 800, None)
+        return reached, keys, row
+
+    reached, keys, row = run([1.0, 0.999], True)
+    assert not reached and len(keys) == 2 and not np.array_equal(keys[0], keys[1])
+    assert row["eval_satisfaction"] == 1.0 and row["env_steps"] == 800  # the row: the first evaluation
+    assert run([1.0, 1.0], True)[0] is True
+    reached, keys, _ = run([1.0], False)
+    assert reached and len(keys) == 1
+    reached, keys, _ = run([0.99], True)
+    assert not reached and len(keys) == 1

@@ -83,6 +83,22 @@ def test_plan_names_what_the_system_cannot_meet(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_the_dwell_attempts_best_plan_serves_the_spec_itself(tmp_path, capsys):
+    # w3 >= 11.3 by 1.75 s (the dwell version) is beyond 85% of 700 N m on J3 = 100 kg m^2 (at
+    # most ~10.9), by 2 s it is not: the stronger spec's best plan meets the spec itself, and its
+    # tube is used with no second plan; the tube time covers the failed attempt too.
+    cfg = _config(tmp_path, "F[1.5,2] (w3 >= 11.3) & G[0,2] (abs(w1) <= 0.5)")
+    out = tmp_path / "t.json"
+    assert main(["plan", str(cfg), "-o", str(out)]) == 0
+    assert "its best plan meets the spec itself" in capsys.readouterr().err
+    tube = tubes.load(out)
+    spec = load_spec(cfg)
+    d, plan = tube.meta["plan"]["dwell"], tube.meta["plan"]
+    assert d["met"] is False and d["reference_robustness_planned_for"] < 0 < tube.meta["reference"]["robustness"]
+    assert float(tubes.verify(tube, spec)) == pytest.approx(tube.margin, abs=1e-6) and tube.margin > 0
+    assert plan["time_total_s"] > plan["time_last_attempt_s"] > 0
+
+
 def test_plan_without_dwell_plans_for_the_spec_alone(tmp_path):
     # --dwell 0 turns the dwell off: the reference is planned for the spec itself.
     cfg = _config(tmp_path)

@@ -78,7 +78,7 @@ def _culprits(spec, ref: Reference, until: str):
 
 def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
               until: str = "paper", margin_share: float = 0.3, milp: dict | None = None,
-              widen: bool = False):
+              widen: bool = False, reference: Reference | None = None):
     """A tube for ``spec`` that ``env`` (a bare ``envs.dynamics(...)`` env, or anything with
     ``flow`` or the pipeline methods, ``state_names``, ``dt``, ``input_set``) can track within
     ``settings.input_fraction`` of its input set. ``shape``: "rect" or "ball"; ``variables``:
@@ -86,10 +86,12 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
     (``tubes.synthesize`` keywords); ``widen``: let the tube out to the spec's room around the
     reference, time by time (``room.widen``). Returns a certified ``Tube`` whose meta holds the
     reference. Raises ``PlanInfeasibleError`` when no plan satisfies the spec, and the MILP's
-    errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics."""
+    errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics.
+    ``reference``: a reference planned already (for a stronger spec: ``plan_with_dwell``), used
+    as it is -- no MILP, no planning -- when it satisfies ``spec`` (with ``variables``, the tube's)."""
     with on_host():  # the planner's programs: tiny sequential work (stt_rl.xla.on_host)
         tube = _plan_tube(spec, env, shape=shape, variables=variables, settings=settings, until=until,
-                          margin_share=margin_share, milp=milp, widen=widen)
+                          margin_share=margin_share, milp=milp, widen=widen, reference=reference)
     return host_tube(tube)
 
 
@@ -99,7 +101,14 @@ def host_tube(tube):
     return type(tube).from_numpy(tube.shape, tube.variables, tube.basis, tube.coefs_np(), tube.margin, tube.meta)
 
 
-def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, milp, widen):
+def _robustness(spec, ref: Reference, until: str) -> float:
+    """The monitor's robustness of ``spec`` on the reference's states."""
+    names = tuple(ref.state_names)
+    x = np.asarray(ref.states, np.float32)[:, [names.index(v) for v in spec.variables]]
+    return float(monitor(spec.formula, x, float(ref.t[1] - ref.t[0]), variables=tuple(spec.variables), until=until))
+
+
+def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None):
     t_start = time.perf_counter()
     system = system_of(env, spec, input_fraction=settings.input_fraction)
     dt = system.dt
@@ -109,15 +118,20 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
     kw.setdefault("until", until)
     if variables is not None:
         kw["variables"] = tuple(variables)
-    coarse = synthesize(spec, shape=shape, verify=False, **kw)
-    t_milp = time.perf_counter()
-    tvars = tuple(coarse.variables)
     missing = [v for v in spec.variables if v not in system.state_names]
     if missing:
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
-    guess = warm_start(spec, system, coarse, steps)
-    ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until)
+    if reference is None:
+        coarse = synthesize(spec, shape=shape, verify=False, **kw)
+        t_milp = time.perf_counter()
+        tvars = tuple(coarse.variables)
+        guess = warm_start(spec, system, coarse, steps)
+        ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until)
+    else:
+        t_milp = time.perf_counter()
+        tvars = tuple(variables) if variables is not None else tuple(spec.variables)
+        ref = reference._replace(robustness=_robustness(spec, reference, until))
     t_plan = time.perf_counter()
     if not ref.robustness > 0:
         culprits = _culprits(spec, ref, until)
@@ -126,7 +140,7 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
         raise PlanInfeasibleError(
             f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
             f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
-            f"of the limit). Not met:\n{lines}", culprits, ref.robustness)
+            f"of the limit). Not met:\n{lines}", culprits, ref.robustness, reference=ref, variables=tvars)
     try:
         tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
                            margin_share=margin_share)

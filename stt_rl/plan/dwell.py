@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import time
 from typing import Callable
 
 import numpy as np
@@ -35,7 +36,12 @@ from stt_rl.xla import on_host
 
 from .errors import PlanInfeasibleError
 
-__all__ = ["dwell", "dwell_spec", "plan_with_dwell"]
+__all__ = ["dwell", "dwell_spec", "plan_with_dwell", "REUSE_SHARE"]
+
+# The stronger spec's best plan serves the spec itself when its robustness there is at least this
+# share of how far it missed the stronger one (a plan that missed by far more than it meets the
+# spec by is a poor reference: the spec's own plan is made instead).
+REUSE_SHARE = 0.25
 
 
 def dwell(formula, delta: float, slack: float = 0.0):
@@ -82,13 +88,34 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     strong = dwell_spec(spec, seconds, slack)
     if str(strong.formula) == str(nnf(spec.formula)):  # no eventuality to strengthen
         return plan_for(spec)
+    t0 = time.perf_counter()
     try:
         tube = plan_for(strong)
     except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
         why = f"best robustness {e.best:.4g}" if isinstance(e, PlanInfeasibleError) else str(e).splitlines()[0]
-        print(f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
-              f"{slack:g} of its window ({why}); planning for the spec itself", file=note or sys.stderr)
-        return plan_for(spec)
+        head = (f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
+                f"{slack:g} of its window ({why})")
+        best = getattr(e, "reference", None)
+        if best is not None:
+            # The best plan for the stronger spec, if it satisfies the spec itself: its tube, with
+            # no second plan (which would compile the planner's programs again).
+            try:
+                tube = plan_for(spec, reference=best, variables=e.variables)
+            except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError):
+                pass
+            else:
+                r = tube.meta["reference"]["robustness"]
+                if r >= REUSE_SHARE * max(abs(e.best), r):
+                    print(f"{head}; its best plan meets the spec itself (robustness {r:.4g}): the tube "
+                          "around it", file=note or sys.stderr)
+                    meta = dict(tube.meta)
+                    meta["plan"] = {**meta["plan"], "dwell": {"seconds": seconds, "slack": slack,
+                                                              "planned_for": str(strong.formula),
+                                                              "reference_robustness_planned_for": e.best,
+                                                              "met": False}}
+                    return _timed(tube.with_margin(tube.margin, meta), t0)
+        print(f"{head}; planning for the spec itself", file=note or sys.stderr)
+        return _timed(plan_for(spec), t0)
     with on_host():
         margin = float(verify(tube, spec))
     if not margin > 0:  # cannot happen for a sound verify: the stronger spec implies the spec
@@ -105,4 +132,18 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     with on_host():
         ref["robustness"] = float(monitor(spec.formula, x, float(dt), variables=tuple(spec.variables), until=until))
     meta["reference"] = ref
-    return tube.with_margin(margin, meta)
+    return _timed(tube.with_margin(margin, meta), t0)
+
+
+def _timed(tube, t0: float):
+    """``tube`` with its meta's total times (plan and synthesis) made the whole of
+    ``plan_with_dwell`` since ``t0``: both attempts where the first failed (the last one's own
+    total kept as ``time_last_attempt_s``)."""
+    meta = dict(tube.meta)
+    total = time.perf_counter() - t0
+    plan = dict(meta.get("plan", {}))
+    plan["time_last_attempt_s"] = plan.get("time_total_s")
+    plan["time_total_s"] = total
+    meta["plan"] = plan
+    meta["synthesis"] = {**meta.get("synthesis", {}), "time_total_s": total}
+    return tube.with_margin(tube.margin, meta)
