@@ -297,7 +297,7 @@ class RunConfig:
     keep_checkpoints: int = 3
     """Keep the last k checkpoints (plus the best, by satisfaction then robustness)."""
     stop_at_satisfaction: bool = True
-    """Stop at the first evaluation that satisfies the spec on every rollout."""
+    """Stop at an evaluation that satisfies the spec on every rollout, if one from other starts agrees."""
     log_every: int = 0
     """Progress/metrics granularity in env steps (0: eval_every). Divides eval_every."""
     progress: bool = True
