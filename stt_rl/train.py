@@ -320,12 +320,13 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 with open(seeds_path, "w", newline="") as f:
                     csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
         last_sat = None
+    wall = lambda: wall_offset + time.time() - t_start  # noqa: E731
     if judge_start and state is not None:
         eval_ready = _ready(eval_ready, clock)
         row = {k: None for k in METRIC_COLUMNS}
         sums, reached = _evaluation(row, evaluate, trainer, state, cfg, 0, clock)
         last_sat = row["eval_satisfaction"]
-        row["wall_time_s"] = wall_offset + time.time() - t_start
+        row["wall_time_s"] = wall()
         if lead:
             _write_rows(metrics_path, seeds_path, row, sums, cfg.run.seed)
         _save(mgr, 0, state, {"chunk": 0, "env_steps": 0}, row, cfg, clock)
@@ -343,7 +344,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     writer = None
 
     t_run = time.time()
-    wall = lambda: wall_offset + time.time() - t_start
     t_prev, upd_prev, chunk_start = time.time(), None, chunk
     episodes_seen = blown_seen = 0.0
     if stop:
