@@ -199,3 +199,22 @@ def test_partial_results_survive_a_stopped_suite(tmp_path, monkeypatch):
     assert data["complete"] is False and [s["name"] for s in data["specs"]] == [first]
     assert data["specs"][0]["summary"]["seeds_at_100"] == 1
     assert "partial: 1 specs so far" in out.with_suffix(".md").read_text()
+
+
+HELDOUT = suite.SPECS_DIR.parent / "heldout"
+
+
+@pytest.mark.parametrize("path", sorted(HELDOUT.glob("*.toml")), ids=lambda p: p.stem)
+def test_heldout_configs_are_minimal_and_parse(path):
+    """The held-out specs (benchmarks/spec_suite/heldout): a new user's minimal configs, with
+    nothing but the env's name, the spec, the tube's shape and out_dir."""
+    from stt_rl import config as config_mod
+    from stt_rl import stl
+
+    with open(path, "rb") as f:
+        doc = tomllib.load(f)
+    assert set(doc) == {"env", "spec", "tube", "run"}
+    assert set(doc["env"]) == {"name"} and set(doc["tube"]) == {"shape"} and set(doc["run"]) == {"out_dir"}
+    assert config_mod.load(str(path)).env.name == doc["env"]["name"]
+    spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
+    assert spec.formula.horizon <= spec.horizon and set(spec.initial) == set(spec.variables)
