@@ -193,7 +193,7 @@ def test_the_tracker_is_judged_before_training(tmp_path):
             return list(csv.DictReader(f))
 
     out = tmp_path / "stop"
-    assert main([QUICKSTART, *tiny, f"run.out_dir={out}"]) == 0
+    assert main([QUICKSTART, *tiny, "run.stop_at_satisfaction=true", f"run.out_dir={out}"]) == 0
     (r0,) = rows(out)  # the tracker satisfies the quick start: nothing else
     assert r0["env_steps"] == "0" and float(r0["eval_satisfaction"]) == 1.0 and r0["critic_loss"] == ""
     assert "chunk" not in json.loads((out / "timings.json").read_text())["compile_s"]
