@@ -176,6 +176,9 @@ def test_reread_joins_results_and_reads_the_tube_times_again(tmp_path):
     assert s["runs"][0]["status"] == "reached" and s["runs"][0]["tube_time_s"] == 19.0  # b replaced a; re-read
     assert s["summary"]["tube_time_median_s"] == 19.0 and out["wall_s"] == 20.0
     assert "--reread" in (tmp_path / "j.md").read_text()
+    a.write_text(json.dumps({**base, "complete": False, "specs": [spec]}))  # a partial file, completed by b
+    out = suite.main(["--reread", str(a), str(b), "--out", str(tmp_path / "k.json")])
+    assert "complete" not in out and "partial" not in (tmp_path / "k.md").read_text()
 
 
 def test_partial_results_survive_a_stopped_suite(tmp_path, monkeypatch):

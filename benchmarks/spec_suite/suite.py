@@ -344,8 +344,14 @@ def reread(paths: Sequence[str], out: Path) -> dict:
                         "wall_s": [r["wall_s"] for r in results]}
     result["wall_s"] = sum(r["wall_s"] for r in results)
     result["command"] = " ; ".join(r["command"] for r in results)
-    result["counts"] = {k: sum(r["status"] == k for s in result["specs"] for r in s["runs"]) for k in STATUSES}
+    result["counts"] = _counts(result["specs"])
+    result.pop("complete", None)  # a join of files, partial ones among them: the reread line says what it is
     return write_results(result, out)
+
+
+def _counts(specs: list[dict]) -> dict:
+    """How many runs ended in each of STATUSES."""
+    return {k: sum(r["status"] == k for s in specs for r in s["runs"]) for k in STATUSES}
 
 
 def write_results(result: dict, out: Path, quiet: bool = False) -> dict:
@@ -453,7 +459,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
             "summary": {s["name"]: f"{s['summary']['seeds_at_100']}/{s['summary']['seeds']} at 100%, median "
                         + ("not reached" if s["summary"]["time_to_100_median_s"] is None
                            else f"{s['summary']['time_to_100_median_s']:.1f} s") for s in specs},
-            "counts": {k: sum(r["status"] == k for s in specs for r in s["runs"]) for k in STATUSES},
+            "counts": _counts(specs),
             "specs": specs,
         }
 
