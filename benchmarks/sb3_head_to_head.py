@@ -4,7 +4,7 @@ Requirements (the [h2h] extra): ``pip install torch==2.13.0 stable-baselines3 gy
 (torch 2.13.0 is the CPU build; tested with stable-baselines3 2.9.2, gymnasium 1.4.0).
 
     python benchmarks/sb3_head_to_head.py                                # turtlebot + spacecraft configs
-    python benchmarks/sb3_head_to_head.py --configs experiments/spacecraft.toml --ours-s 95
+    python benchmarks/sb3_head_to_head.py --configs experiments/paper/spacecraft.toml --ours-s 95
     python benchmarks/sb3_head_to_head.py --quick                        # quickstart task, 30 s budget
 
 SB3 gets exactly our task: the env is ``stt_rl.task.build_task(config)``'s training env -- the
@@ -44,7 +44,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-DEFAULT_CONFIGS = ("experiments/turtlebot.toml", "experiments/spacecraft.toml")
+DEFAULT_CONFIGS = ("experiments/paper/turtlebot.toml", "experiments/paper/spacecraft.toml")
 QUICK_CONFIG = "experiments/quickstart.toml"
 DEFAULT_BUDGET_S = 600.0
 

@@ -237,9 +237,12 @@ def main(argv: Sequence[str] | None = None) -> dict:
     tmp = None
     runs_dir = Path(a.runs_dir) if a.runs_dir else Path(tmp := tempfile.mkdtemp(prefix="tts_"))
     rows = []
+    stems = [Path(c).stem for c in configs]
     try:
         for c in configs:
-            stem = Path(c).stem
+            # a config's name: its file's stem, with its folder's where two share one
+            # (experiments/spacecraft.toml and experiments/paper/spacecraft.toml)
+            stem = Path(c).stem if stems.count(Path(c).stem) == 1 else f"{Path(c).parent.name}_{Path(c).stem}"
             runs = []
             cache, warmup = None, None
             if a.compile_cache == "warm":

@@ -1,6 +1,6 @@
 """The run assembled in one place: spec -> tube -> env -> wrappers -> reward -> trainer -> evaluator.
 
-    cfg = load_config("experiments/cartpole.toml", ["run.seed=1"])   # config.load + the rules
+    cfg = load_config("experiments/paper/cartpole.toml", ["run.seed=1"])   # config.load + the rules
     task = build_task(cfg, run_dir)           # spec, tube, evaluation env, training env
     trainer = build_trainer(cfg, task.train_env)
     evaluate, times = build_evaluator(cfg, task, trainer)

@@ -1,4 +1,4 @@
-"""Smoke runs of the cart-pole configs (experiments/cartpole*.toml): each trains a couple of
+"""Smoke runs of the cart-pole configs (experiments/cartpole*.toml, experiments/paper/cartpole.toml): each trains a couple of
 thousand steps with tiny networks in-process, evaluates, and writes its report (metrics.csv,
 eval.json, eval.npz); the paper-like figure script draws from the eval.npz. MJX configs are checked
 for loading only unless STT_RL_SMOKE_MJX=1 (MJX on CPU compiles slowly)."""
@@ -10,7 +10,8 @@ import os
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIGS = sorted(glob.glob(os.path.join(ROOT, "experiments", "cartpole*.toml")))
+CONFIGS = sorted(glob.glob(os.path.join(ROOT, "experiments", "cartpole*.toml"))) + [
+    os.path.join(ROOT, "experiments", "paper", "cartpole.toml")]
 # A cart-pole episode is 1000 steps: 2 episodes of 2 envs, one evaluation of 4 rollouts.
 STEPS = 2000
 TINY = [
@@ -43,7 +44,7 @@ def test_configs_exist():
             "cartpole_sparse.toml", "cartpole_mjx.toml"} <= names, names
 
 
-@pytest.mark.parametrize("path", CONFIGS, ids=[os.path.basename(p) for p in CONFIGS])
+@pytest.mark.parametrize("path", CONFIGS, ids=[os.path.relpath(p, os.path.join(ROOT, "experiments")) for p in CONFIGS])
 def test_config_smoke(path, tmp_path):
     from stt_rl import config as config_mod
     from stt_rl.evaluate import evaluate_run
@@ -61,7 +62,7 @@ def test_config_smoke(path, tmp_path):
     assert s["input_limit_kept"], s
     ev = json.load(open(tmp_path / "eval.json"))
     assert ev["reward"] == cfg.reward.kind and ev["time_aware"] == cfg.sac.time_aware
-    if os.path.basename(path) == "cartpole.toml":
+    if path == os.path.join(ROOT, "experiments", "cartpole.toml"):
         out = _figure_module().draw(str(tmp_path), str(tmp_path / "fig.png"))
         assert os.path.getsize(out) > 0
         # the disturbance curve, merged into a JSON that already holds another case's curve

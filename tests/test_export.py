@@ -52,7 +52,7 @@ PLANNED_TUBE = ROOT / "tests" / "data" / "planned_quickstart_tube.json"
 RUNS = {
     "quickstart": (EXP / "quickstart.toml", [f"tube.path={PLANNED_TUBE}", "aids.tube_features=true",
                                              "aids.reference_input=true", "aids.tube_lookahead=[0.3]"]),
-    "spacecraft": (EXP / "spacecraft.toml", ["aids.tube_lookahead=[0.5]", "sac.layer_norm=true",
+    "spacecraft": (EXP / "paper" / "spacecraft.toml", ["aids.tube_lookahead=[0.5]", "sac.layer_norm=true",
                                              "aids.action_repeat=2"]),
 }
 TOL = 1e-6  # on the normalized action: u over the input set's half-range (box) or radius (ball)

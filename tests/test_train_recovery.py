@@ -210,7 +210,7 @@ def test_a_run_whose_dynamics_blow_up_stops_with_a_clear_error(tmp_path, capsys)
     from stt_rl.train import main
 
     out = tmp_path / "blown"
-    argv = ["experiments/cartpole.toml", *TINY[1:], "env.overrides.l=0.0", f"run.out_dir={out}"]
+    argv = ["experiments/paper/cartpole.toml", *TINY[1:], "env.overrides.l=0.0", f"run.out_dir={out}"]
     assert main(argv) == 2
     err = capsys.readouterr().err
     last = err.strip().splitlines()[-1]

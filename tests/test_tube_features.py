@@ -98,7 +98,7 @@ def test_wrapper_appends_the_features_after_the_time():
 
 
 def test_task_composes_features_the_networks_read():
-    cfg = T.load_config("experiments/cartpole.toml")
+    cfg = T.load_config("experiments/paper/cartpole.toml")
     task = T.build_task(cfg)
     assert isinstance(task.env, A.TubeFeatures)  # the policy reads them in evaluation too
     n = len(task.env.state_names)
@@ -114,4 +114,4 @@ def test_task_composes_features_the_networks_read():
                      (["sac.time_aware=false"], "needs sac.time_aware"),
                      (["aids.tube_lookahead=[0.0]"], "> 0")):
         with pytest.raises(C.ConfigError, match=msg):
-            T.load_config("experiments/cartpole.toml", bad)
+            T.load_config("experiments/paper/cartpole.toml", bad)

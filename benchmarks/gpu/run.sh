@@ -6,10 +6,12 @@
 #       cost:   the cost model (benchmarks/cost_model.py) at GPU sizes
 #       cartpole: time to satisfaction of the cart-pole, seeds 0-2
 #       all:    time to satisfaction of the case studies in CASES (default all three), seeds 0-2
-#               vmapped in one process each (--vmap-seeds), then the cost model's COST_AXES
+#               vmapped in one process each (--vmap-seeds): the configs in CONFIG_DIR (default
+#               experiments, the library path; experiments/paper for the paper-style runs, results
+#               *_paper_gpu.json), then the cost model's COST_AXES
 #               (default: updates per step) and ceilings. CACHE=warm: each case's compile cache is
 #               filled by an untimed run first (--compile-cache warm; results *_warm_gpu.json)
-#       variants: cart-pole training variants (VARIANTS: ';'-separated override lists) side by side on
+#       variants: cart-pole training variants (of experiments/paper/cartpole.toml) (VARIANTS: ';'-separated override lists) side by side on
 #               the one GPU, SEEDS (default 3) seeds vmapped each, BUDGET seconds; metrics and per-seed CSVs to OUT_DIR
 #       suite:  the spec suite (benchmarks/spec_suite), seeds 0-2 vmapped per spec, JOBS specs at
 #               a time on the one GPU (default 18: all at once), BUDGET seconds a run (default 400)
@@ -20,8 +22,8 @@
 #       grid:   CONFIGS (space-separated config/spec files) x VARIANTS (';'-separated override lists,
 #               "-" for none), all at once on the one GPU, SEEDS (default 3) seeds vmapped each,
 #               BUDGET seconds a run (default 300); every run's metrics.csv and log tail in OUT_DIR/grid.tgz
-#       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft) against num_envs and
-#               updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
+#       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft; CONFIG_DIR default
+#               experiments/paper, where SAC trains) against num_envs and updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
 set -u
 phase=${1:?phase: tts, envs, cost or cartpole}
@@ -73,16 +75,17 @@ envs)
 all)
     # BUDGET (seconds, default 480) bounds the whole phase; each step gets what is left of it.
     deadline=$((SECONDS + ${BUDGET:-480}))
+    dir=${CONFIG_DIR:-experiments}; kind=$([ "$dir" = experiments ] || echo "_$(basename "$dir")")
     for case in ${CASES:-cartpole turtlebot spacecraft}; do
         want=${WANT:-80}; [ "$case" = cartpole ] && want=170
         t=$(left $want); [ "$t" -gt 20 ] || break
         # warm: the untimed run that fills the cache comes first, under the same per-run timeout
         cache=${CACHE:-cold}; sfx=$([ "$cache" = warm ] && echo _warm); n=$([ "$cache" = warm ] && echo 2 || echo 1)
-        timeout $((n * t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
-            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts$sfx \
-            --compile-cache "$cache" --out "$out/time_to_satisfaction_${case}${sfx}_gpu.json" 2>&1 | tee -a "$log"
-        tail -n 3 /tmp/tts$sfx/${case}_seeds.log >>"$log" 2>/dev/null
-        cp /tmp/tts$sfx/${case}_seeds/seeds.csv "$out/${case}_seeds${sfx}_gpu.csv" 2>/dev/null
+        timeout $((n * t + 10)) python3 benchmarks/time_to_satisfaction.py --configs "$dir/$case.toml" \
+            --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" --runs-dir /tmp/tts$kind$sfx \
+            --compile-cache "$cache" --out "$out/time_to_satisfaction_${case}${kind}${sfx}_gpu.json" 2>&1 | tee -a "$log"
+        tail -n 3 /tmp/tts$kind$sfx/${case}_seeds.log >>"$log" 2>/dev/null
+        cp /tmp/tts$kind$sfx/${case}_seeds/seeds.csv "$out/${case}${kind}_seeds${sfx}_gpu.csv" 2>/dev/null
     done
     t=$(left 90)
     [ "$t" -gt 30 ] && [ "${COST_AXES:-updates}" != none ] && timeout "$t" python3 benchmarks/cost_model.py --axes "${COST_AXES:-updates}" --updates 1,4,16,64 \
@@ -94,7 +97,7 @@ sweep)
     for point in ${SWEEP_POINTS:-16:8 256:8 1024:8 64:2 64:32}; do
         n=${point%%:*}; u=${point##*:}
         t=$(left 45); [ "$t" -gt 20 ] || break
-        timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs experiments/$case.toml \
+        timeout $((t + 10)) python3 benchmarks/time_to_satisfaction.py --configs "${CONFIG_DIR:-experiments/paper}/$case.toml" \
             --seeds 0,1,2 --vmap-seeds --timeout $t "${common[@]}" \
             --override sac.num_envs=$n --override sac.updates_per_step=$u --runs-dir /tmp/sweep_${n}_$u \
             --out "$out/tts_sweep_${case}_n${n}_u${u}_gpu.json" 2>&1 | tee -a "$log"
@@ -125,7 +128,7 @@ variants)
     for v in "${vs[@]}"; do
         d=/tmp/variants/v$i; mkdir -p "$d"; echo "v$i: $v" | tee -a "$log"
         # shellcheck disable=SC2086
-        timeout "${BUDGET:-380}" python3 -m stt_rl.train experiments/cartpole.toml $v sac.num_seeds=${SEEDS:-3} \
+        timeout "${BUDGET:-380}" python3 -m stt_rl.train experiments/paper/cartpole.toml $v sac.num_seeds=${SEEDS:-3} \
             run.out_dir="$d/run" run.figures=false run.tensorboard=false run.stop_at_satisfaction=true \
             --no-eval >"$d/log.txt" 2>&1 &
         i=$((i + 1))
