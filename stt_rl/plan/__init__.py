@@ -25,13 +25,12 @@ import time
 
 import numpy as np
 
-from stt_rl.stl import robustness as monitor
-from stt_rl.stl.formula import And, Always, Eventually, Release, Until, nnf
+from stt_rl.stl.formula import And, Always, Eventually, Or, Release, Until, nnf, subformulas
 from stt_rl.tubes.synthesize import synthesize
 from stt_rl.xla import on_host
 
 from . import room
-from .dwell import plan_with_dwell
+from .dwell import plan_with_dwell, robustness_on
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import PlanSettings, Reference, plan_reference
@@ -55,25 +54,36 @@ def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:
     return guess
 
 
+_TEMPORAL = (Always, Eventually, Until, Release)
+
+
 def _window(f) -> tuple[float, float]:
-    if isinstance(f, (Always, Eventually, Until, Release)):
+    if isinstance(f, _TEMPORAL):
         return float(f.a), float(f.b)
     return 0.0, 0.0
 
 
-def _culprits(spec, ref: Reference, until: str):
-    """The top-level conjuncts of the spec (negation normal form) that the plan violates."""
+def _culprits(spec, ref: Reference, until: str) -> list[tuple[str, tuple[float, float], float]]:
+    """The sub-formulas of the spec (negation normal form) that the plan violates: through a
+    conjunction each violated conjunct's, through a disjunction with atemporal disjuncts (an
+    implication's negated antecedent, false at t = 0) its temporal ones'; a violated formula
+    with none more specific is its own culprit."""
+    def walk(f, r: float) -> list:
+        if r > 0:
+            return []
+        out = []
+        if isinstance(f, And):
+            out = [c for p in f.args for c in walk(p, _robustness(spec, ref, until, p))]
+        elif isinstance(f, Or):
+            # The disjunction fails, so every disjunct does: the temporal ones are what missed.
+            timed = [p for p in f.args if any(isinstance(g, _TEMPORAL) for g in subformulas(p))]
+            if timed and len(timed) < len(f.args):
+                g = timed[0] if len(timed) == 1 else Or(tuple(timed))
+                out = walk(g, _robustness(spec, ref, until, g))
+        return out or [(str(f), _window(f), r)]
+
     f = nnf(spec.formula)
-    parts = f.args if isinstance(f, And) else (f,)
-    names = tuple(ref.state_names)
-    idx = [names.index(v) for v in spec.variables]
-    x = np.asarray(ref.states[:, idx], np.float32)
-    out = []
-    for p in parts:
-        r = float(monitor(p, x, ref.t[1] - ref.t[0], variables=tuple(spec.variables), until=until))
-        if not r > 0:
-            out.append((str(p), _window(p), r))
-    return out
+    return walk(f, _robustness(spec, ref, until, f))
 
 
 def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
@@ -101,11 +111,10 @@ def host_tube(tube):
     return type(tube).from_numpy(tube.shape, tube.variables, tube.basis, tube.coefs_np(), tube.margin, tube.meta)
 
 
-def _robustness(spec, ref: Reference, until: str) -> float:
-    """The monitor's robustness of ``spec`` on the reference's states."""
-    names = tuple(ref.state_names)
-    x = np.asarray(ref.states, np.float32)[:, [names.index(v) for v in spec.variables]]
-    return float(monitor(spec.formula, x, float(ref.t[1] - ref.t[0]), variables=tuple(spec.variables), until=until))
+def _robustness(spec, ref: Reference, until: str, formula=None) -> float:
+    """The monitor's robustness of ``spec`` (or of ``formula``, over its variables) on the
+    reference's states."""
+    return robustness_on(spec, ref.state_names, ref.states, ref.t[1] - ref.t[0], until, formula)
 
 
 def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None):

@@ -36,7 +36,7 @@ from stt_rl.xla import on_host
 
 from .errors import PlanInfeasibleError
 
-__all__ = ["dwell", "dwell_spec", "plan_with_dwell", "REUSE_SHARE"]
+__all__ = ["dwell", "dwell_spec", "plan_with_dwell", "robustness_on", "REUSE_SHARE"]
 
 # The stronger spec's best plan serves the spec itself when its robustness there is at least this
 # share of how far it missed the stronger one (a plan that missed by far more than it meets the
@@ -127,12 +127,19 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     meta["plan"] = {**meta["plan"], "dwell": {"seconds": seconds, "slack": slack, "planned_for": str(strong.formula),
                                               "margin_planned_for": tube.margin,
                                               "reference_robustness_planned_for": ref["robustness"]}}
-    names = list(ref["state_names"])
-    x = np.asarray(ref["states"], np.float32)[:, [names.index(v) for v in spec.variables]]
     with on_host():
-        ref["robustness"] = float(monitor(spec.formula, x, float(dt), variables=tuple(spec.variables), until=until))
+        ref["robustness"] = robustness_on(spec, ref["state_names"], ref["states"], dt, until)
     meta["reference"] = ref
     return _timed(tube.with_margin(margin, meta), t0)
+
+
+def robustness_on(spec, state_names, states, dt: float, until: str = "paper", formula=None) -> float:
+    """The monitor's robustness of ``formula`` (default: the spec's; one over the spec's
+    variables) on ``states`` [T+1, n], named ``state_names`` and sampled every ``dt`` s."""
+    names = list(state_names)
+    x = np.asarray(states, np.float32)[:, [names.index(v) for v in spec.variables]]
+    f = spec.formula if formula is None else formula
+    return float(monitor(f, x, float(dt), variables=tuple(spec.variables), until=until))
 
 
 def _timed(tube, t0: float):
