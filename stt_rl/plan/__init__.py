@@ -11,7 +11,9 @@ no swing-up fits). Here, when the system is known:
 2. ``plan_reference`` finds (x*(t), u*(t)) under the env's own step with every input inside
    ``input_fraction`` of the input set, satisfying the spec with a margin (receding-horizon
    MPPI, then iLQR on the smooth robustness; modules mpc, ilqr, smooth);
-3. ``tube_around`` builds the widest tube around x*(t) that ``tubes.verify`` certifies
+3. ``tune_gains`` scales the reference's TVLQR tracker by the factor whose closed loops from
+   the initial set keep the most robustness in the worst case (module tracker);
+4. ``tube_around`` builds the widest tube around x*(t) that ``tubes.verify`` certifies
    (module funnel).
 
 The tube file records the reference (states, inputs, TVLQR gains, its robustness and peak input) and the
@@ -35,6 +37,7 @@ from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import PlanSettings, Reference, plan_reference
 from .system import System, input_ratio, system_of
+from .tracker import tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
            "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
@@ -150,6 +153,10 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
             f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
             f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
             f"of the limit). Not met:\n{lines}", culprits, ref.robustness, reference=ref, variables=tvars)
+    # The tracker's gain scale: the one whose closed loops from the initial set keep the most
+    # robustness in the worst case (module tracker); the tube is built around its runs.
+    ref, tracking = tune_gains(ref, spec, system, until=until)
+    t_track = time.perf_counter()
     try:
         tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
                            margin_share=margin_share)
@@ -168,13 +175,14 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
         "gains": ref.gains.astype(np.float32).tolist(),
         "input_set": system.input_set.describe(), "peak_input_ratio": ref.peak_input_ratio,
         "robustness": ref.robustness, "input_fraction": settings.input_fraction,
+        "tracker": tracking,
     }
     meta["plan"] = {
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in dataclasses.asdict(settings).items()},
         "margin_share": margin_share, "widen": widen, "milp_margin_uncertified": None,
         "time_milp_s": t_milp - t_start, "time_plan_s": t_plan - t_milp,
-        "time_tube_s": t_tube - t_plan, "time_total_s": t_tube - t_start,
+        "time_tracker_s": t_track - t_plan, "time_tube_s": t_tube - t_track, "time_total_s": t_tube - t_start,
     }
     meta["synthesis"] = {"method": "stt_rl.plan (reference + certified tube around it)",
                          "time_total_s": t_tube - t_start, "settings": {"dt": dt, "until": until}}

@@ -264,8 +264,12 @@ def _plan(a) -> int:
     print(f"{a.out}: {tube}")
     print(f"reference: robustness {ref['robustness']:.4g}, peak input {ref['peak_input_ratio']:.3f} of the "
           f"limit (at most {ref['input_fraction']:g}); certified margin {tube.margin:.4g}; MILP "
-          f"{pl['time_milp_s']:.1f} s, plan {pl['time_plan_s']:.1f} s, tube {pl['time_tube_s']:.1f} s "
-          f"(total {dt_total:.1f} s)")
+          f"{pl['time_milp_s']:.1f} s, plan {pl['time_plan_s']:.1f} s, tracker {pl.get('time_tracker_s', 0.0):.1f} s, "
+          f"tube {pl['time_tube_s']:.1f} s (total {dt_total:.1f} s)")
+    if "tracker" in ref:
+        tr = ref["tracker"]
+        print(f"tracker: TVLQR gains x {tr['scale']:g} (worst robustness from {tr['starts']} starts of the "
+              f"initial set: " + ", ".join(f"x {c}: {w:.3g}" for c, w in tr["worst"].items()) + ")")
     if a.plot:
         _figure(tube, spec, a.plot, "--plot")
         print(f"figure: {a.plot}")
