@@ -6,11 +6,9 @@
 The run is assembled by ``stt_rl.task`` (spec, tube, env stack with reward and training aids,
 trainer, evaluator); this module runs it: jitted chunks of ``run.log_every`` env steps (default
 ``run.eval_every``), evaluations, checkpoints and the metrics files. The run directory gets the
-resolved ``config.toml``, ``tube.json`` with ``run.json`` (what the tube was made for),
-``metrics.csv``, TensorBoard events (``tb/``), orbax checkpoints (``checkpoints/``: the last
-``run.keep_checkpoints`` and the best), and at the end ``eval.json``/``eval.md``/``eval.npz`` and
-figures from a final evaluation of the best checkpoint. A fresh run refuses a directory that
-already holds a run.
+resolved ``config.toml``, ``tube.json`` with ``run.json``, ``metrics.csv``, TensorBoard events
+(``tb/``), orbax checkpoints (the last ``run.keep_checkpoints`` and the best), and at the end
+``eval.json``/``eval.md``/``eval.npz`` and figures from a final evaluation of the best checkpoint.
 
 Resuming restores everything (parameters, optimizer states, buffer, env states, rng keys,
 counters) and truncates ``metrics.csv`` to the checkpoint, so the rows that follow are the same
@@ -156,20 +154,21 @@ def _ready(future, clock):
     return None
 
 
-def _summaries(evaluate, trainer, state, key, clock) -> list:
-    """Each seed's policy of `state` evaluated from the initial states drawn by `key`."""
+def _summaries(evaluate, trainer, actor, key, clock) -> list:
+    """Each seed's policy (`actor`, seed axis first) evaluated from the starts drawn by `key`."""
     with clock.phase("evaluation", "evaluator"):
-        return [summarize(jax.device_get(_measures(evaluate(trainer.seed_params(state, s), key))))
+        return [summarize(jax.device_get(_measures(evaluate(jax.tree.map(lambda x: x[s], actor), key))))
                 for s in range(trainer.num_seeds)]
 
 
-def _evaluation(row: dict, evaluate, trainer, state, cfg, env_steps: int, clock):
-    """Evaluate every seed's policy of `state` (``run.eval_episodes`` rollouts, judged by the
-    monitor) into `row`'s eval_ columns; returns (per-seed summaries, every seed at 100%). With
+def _evaluation(row: dict, evaluate, trainer, actor, cfg, env_steps: int, clock):
+    """Evaluate every seed's policy (`actor`: the actor parameters, ``run.eval_episodes``
+    rollouts judged by the monitor) into `row`'s eval_ columns; returns (per-seed summaries,
+    every seed at 100%). With
     ``run.stop_at_satisfaction`` a second evaluation from other initial states must agree (a
     policy failing 1 start in 1000 passes one evaluation 37% of the time, two 14%)."""
     key = _eval_key(cfg.run.seed, env_steps)
-    sums = _summaries(evaluate, trainer, state, key, clock)
+    sums = _summaries(evaluate, trainer, actor, key, clock)
     mean = lambda k: float(np.mean([s.get(k, math.nan) for s in sums]))  # noqa: E731
     row.update(eval_satisfaction=mean("satisfaction"), eval_robustness_mean=mean("robustness_mean"),
                eval_robustness_min=mean("robustness_min"), eval_tube_fraction=mean("tube_fraction_mean"),
@@ -177,7 +176,7 @@ def _evaluation(row: dict, evaluate, trainer, state, cfg, env_steps: int, clock)
     row["env_steps"] = env_steps
     reached = min(s["satisfaction"] for s in sums) >= 1.0
     if reached and cfg.run.stop_at_satisfaction:
-        again = min(s["satisfaction"] for s in _summaries(evaluate, trainer, state, jax.random.fold_in(key, 1), clock))
+        again = min(s["satisfaction"] for s in _summaries(evaluate, trainer, actor, jax.random.fold_in(key, 1), clock))
         if again < 1.0:
             print(f"an evaluation from other initial states found {100 * again:.1f}% satisfied: training on",
                   file=sys.stderr)
@@ -264,28 +263,28 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     seeds_path = os.path.join(run_dir, "seeds.csv") if trainer.num_seeds > 1 else None
     clock.mark("build")
 
-    # Start-up: the programs are traced and lowered here, one after the other (Python, under the
-    # GIL), then XLA compiles them two at a time in threads (its compilation releases the GIL):
-    # the chunk beside init, then the evaluator. Tracing in a thread instead would hold up this
-    # one's own small eager ops; three compilations at once on the 2-core CPU took the spacecraft
-    # 31.1 s to 100% against 24.7 s two at a time (median of 3 seeds each, idle).
+    # Start-up: the programs are traced and lowered here (Python, under the GIL), then XLA
+    # compiles them two at a time in threads (three at once on the 2-core CPU: the spacecraft
+    # 31.1 s to 100% against 24.7 s two at a time, median of 3 seeds, idle).
     compile_pool = ThreadPoolExecutor(2, thread_name_prefix="stt-rl-compile")
     key = jax.random.PRNGKey(cfg.run.seed)
     abstract = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
                             jax.eval_shape(trainer.init, key), trainer.state_shardings)
-    # The policy starts as the planned reference's tracker (aids.reference_feedback with a zero
-    # correction, sac.actor_zero_init): that controller is judged before any training, and where
-    # it satisfies every rollout a run that stops there never traces the chunk at all.
+    # The policy starts as the planned reference's tracker (aids.reference_feedback, a zero
+    # correction): judged before any training; a run that stops there never traces the chunk.
     judge_start = not resume and bool(cfg.aids.reference_feedback and cfg.sac.actor_zero_init)
     lower_chunk = lambda: compile_pool.submit(trainer.train_chunk.lower(abstract).compile)  # noqa: E731
     # Else the chunk first: its compilation is the longest, and the others fit beside it.
     chunk_ready = None if judge_start and cfg.run.stop_at_satisfaction else lower_chunk()
-    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
+    # The judgement needs only init's actor, from a far smaller program (on one H100 init took
+    # 5-7 s to compile, the evaluator 0.4 s); init compiles under the judgement.
+    actor_ready = compile_pool.submit(trainer.init_actor.lower(key).compile) if judge_start else None
     # The evaluator's parameters: one seed's actor, laid out as the state's (replicated).
     params = jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape[1:], a.dtype, sharding=sh),
                           abstract.actor_params, trainer.state_shardings.actor_params)
     eval_ready = compile_pool.submit(
         evaluate.lower(params, jax.eval_shape(_eval_key, cfg.run.seed, 0)).compile)
+    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
     clock.mark("build")
     wall_offset = 0.0
     state = None
@@ -305,7 +304,17 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                 _truncate_metrics(seeds_path, chunk * per_chunk, SEED_COLUMNS)
         print(f"resumed {run_dir} at {chunk * per_chunk:,} env steps", file=sys.stderr)
         last_sat = meta.get("eval_satisfaction")
-    else:
+    wall = lambda: wall_offset + time.time() - t_start  # noqa: E731
+    if judge_start:  # (a fresh run) the tracker judged before init: the time to 100% is stamped here
+        actor_init = actor_ready.result()
+        clock.mark("compilation", "init")
+        actor = jax.block_until_ready(actor_init(key))
+        clock.mark("build", "init")
+        eval_ready = _ready(eval_ready, clock)
+        row = {k: None for k in METRIC_COLUMNS}
+        sums, reached = _evaluation(row, evaluate, trainer, actor, cfg, 0, clock)
+        row["wall_time_s"] = wall()
+    if state is None:
         if init_ready is None:  # a resume that found no checkpoint: a fresh start after all
             init_ready = compile_pool.submit(trainer.init.lower(key).compile)
         init = init_ready.result()
@@ -313,20 +322,13 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         state = jax.block_until_ready(init(key))
         clock.mark("build", "init")
         chunk = 0
-        if lead:
-            with open(metrics_path, "w", newline="") as f:
-                csv.DictWriter(f, fieldnames=METRIC_COLUMNS).writeheader()
-            if seeds_path:
-                with open(seeds_path, "w", newline="") as f:
-                    csv.DictWriter(f, fieldnames=SEED_COLUMNS).writeheader()
+        for path, cols in ((metrics_path, METRIC_COLUMNS), (seeds_path, SEED_COLUMNS)):
+            if lead and path:
+                with open(path, "w", newline="") as f:
+                    csv.DictWriter(f, fieldnames=cols).writeheader()
         last_sat = None
-    wall = lambda: wall_offset + time.time() - t_start  # noqa: E731
-    if judge_start and state is not None:
-        eval_ready = _ready(eval_ready, clock)
-        row = {k: None for k in METRIC_COLUMNS}
-        sums, reached = _evaluation(row, evaluate, trainer, state, cfg, 0, clock)
+    if judge_start:
         last_sat = row["eval_satisfaction"]
-        row["wall_time_s"] = wall()
         if lead:
             _write_rows(metrics_path, seeds_path, row, sums, cfg.run.seed)
         _save(mgr, 0, state, {"chunk": 0, "env_steps": 0}, row, cfg, clock)
@@ -369,7 +371,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         meta = {"chunk": chunk, "env_steps": env_steps}
         if is_eval:
             eval_ready = _ready(eval_ready, clock)
-            sums, reached = _evaluation(row, evaluate, trainer, state, cfg, env_steps, clock)
+            sums, reached = _evaluation(row, evaluate, trainer, state.actor_params, cfg, env_steps, clock)
             last_sat = row["eval_satisfaction"]
         row["wall_time_s"] = wall()
         if lead:
@@ -390,9 +392,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                     _diverged("evaluation rollouts", row["eval_nonfinite"], cfg.run.eval_episodes, env_steps)
                     if is_eval and row["eval_nonfinite"] > DIVERGED_SHARE * cfg.run.eval_episodes else None)
         if diverged is not None:
-            for closing in (writer, mgr):
-                if closing is not None:
-                    closing.close()
+            [c.close() for c in (writer, mgr) if c is not None]
             raise diverged
         # The row goes first: a kill between the two leaves a row past the last checkpoint, which
         # --resume truncates; the other order could lose the checkpoint's own row.
@@ -416,7 +416,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     if writer is not None:
         writer.close()
     if tb_pool is not None:
-        tb_pool.shutdown()
+        tb_pool.shutdown(wait=False)  # a run that never wrote an event leaves the import to finish
     clock.mark("logging")
     mgr.close()  # waits for the last checkpoint's write
     clock.mark("checkpoints")

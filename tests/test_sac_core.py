@@ -269,6 +269,9 @@ def test_actor_starts_and_a_zero_mean_head(env):
     obs = jax.random.normal(jax.random.PRNGKey(2), (64, env.observation_size))
     a0 = np.asarray(tr.policy(tr.seed_params(state), obs))
     assert np.all(a0 == 0.0)
+    # init_actor: init's own actor parameters (what the run judges at 0 env steps) from a smaller program
+    jax.tree.map(np.testing.assert_array_equal, jax.device_get(tr.init_actor(jax.random.PRNGKey(1))),
+                 jax.device_get(state.actor_params))
     state, _ = tr.train_chunk(state)  # 640 transitions: updates from 640, the actor from 1280
     assert int(state.updates[0]) > 0
     np.testing.assert_array_equal(np.asarray(tr.policy(tr.seed_params(state), obs)), a0)

@@ -93,6 +93,9 @@ class Trainer(NamedTuple):
     state_shardings: Any
     num_seeds: int
     action_repeat: int = 1  # env steps per transition (env.action_repeat)
+    # (key) -> init(key).actor_params alone, a far smaller program: what an evaluation at 0 env
+    # steps needs (the run judges the reference's tracker while init compiles)
+    init_actor: Callable | None = None
 
     def policy(self, actor_params, obs, key=None):
         """The action in [-1, 1] of the actor `actor_params` at observations `obs`: the mean, or
@@ -191,13 +194,17 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
 
     # ------------------------------------------------------------------ init (global view)
 
+    def actor_one(k_actor):
+        actor_params = actor.init(k_actor, jnp.zeros((1, feat_size), jnp.float32))
+        if getattr(cfg, "actor_zero_init", None):
+            actor_params = zero_mean_head(actor_params, m)
+        return actor_params
+
     def init_one(key):
         k_actor, k_critic, k_env, k_run = jax.random.split(key, 4)
         f = jnp.zeros((1, feat_size), jnp.float32)
         a = jnp.zeros((1, m), jnp.float32)
-        actor_params = actor.init(k_actor, f)
-        if getattr(cfg, "actor_zero_init", None):
-            actor_params = zero_mean_head(actor_params, m)
+        actor_params = actor_one(k_actor)
         critic_params = critic.init(k_critic, f, a)
         log_alpha = jnp.asarray(math.log(cfg.init_alpha), jnp.float32)
         env_state = env_reset(jax.random.split(k_env, N))
@@ -217,15 +224,22 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
             updates=jnp.zeros((), jnp.int32),
         )
 
+    def seed_keys(key):
+        return jnp.stack([jax.random.fold_in(key, i) for i in range(S)])
+
     def init_global(key):
-        keys = jnp.stack([jax.random.fold_in(key, i) for i in range(S)])
-        return jax.vmap(init_one)(keys)
+        return jax.vmap(init_one)(seed_keys(key))
+
+    def init_actor_global(key):
+        return jax.vmap(lambda k: actor_one(jax.random.split(k, 4)[0]))(seed_keys(key))
 
     abstract = jax.eval_shape(init_global, jax.random.PRNGKey(0))
     specs = _state_specs(abstract)
     shardings = jax.tree.map(lambda s: NamedSharding(mesh, s), specs)
     platform = devices[0].platform
     init = jax.jit(init_global, out_shardings=shardings, compiler_options=compile_options("init", platform))
+    init_actor = jax.jit(init_actor_global, out_shardings=shardings.actor_params,
+                         compiler_options=compile_options("init", platform))
 
     # ------------------------------------------------------------------ one update (local view)
 
@@ -333,7 +347,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     train_chunk = jax.jit(sharded, donate_argnums=0, compiler_options=compile_options("chunk", platform))
 
     return Trainer(
-        init=init, train_chunk=train_chunk, chunk_iterations=K, config=cfg, env=env, mesh=mesh,
+        init=init, init_actor=init_actor, train_chunk=train_chunk, chunk_iterations=K, config=cfg, env=env, mesh=mesh,
         actor=actor, critic=critic, features=features, state_shardings=shardings, num_seeds=S,
         action_repeat=k_rep,
     )
