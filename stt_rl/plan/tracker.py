@@ -22,6 +22,7 @@ import numpy as np
 
 from stt_rl.stl import robustness as monitor
 
+from .funnel import _initial_states  # the drift envelope's starts
 from .lqr import closed_loop
 
 __all__ = ["SCALES", "tune_gains"]
@@ -38,8 +39,6 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     loops from the initial set (corners and ``starts`` random states) keep the largest worst-case
     robustness of ``spec``, and a report: {"scale", "worst": {c: worst robustness}, "satisfied":
     {c: share of the runs that satisfy}}."""
-    from .funnel import _initial_states  # the drift envelope's starts
-
     names = tuple(system.state_names)
     idx = jnp.asarray([names.index(v) for v in spec.variables])
     X = jnp.asarray(ref.states, jnp.float32)
