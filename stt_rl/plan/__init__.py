@@ -28,6 +28,8 @@ import time
 import numpy as np
 
 from stt_rl.stl.formula import And, Always, Eventually, Or, Release, Until, nnf, subformulas
+from stt_rl.tubes.errors import TubeTimeoutError
+from stt_rl.tubes.settings import SynthesisSettings
 from stt_rl.tubes.synthesize import synthesize
 from stt_rl.xla import on_host
 
@@ -41,6 +43,26 @@ from .tracker import tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
            "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
+
+
+WARM_START_S = 3.0
+"""Seconds the warm start's MILP gets before its best solution so far is taken: the warm start
+needs the MILP's logic (which region, which side, when), not a proven optimum, and HiGHS finds
+its solutions early and spends the rest proving them (a 30 s passage: the optimum at 0.8 s, the
+proof at 15.4 s; the 50 s door shuttle: 2% off the optimum at 2.7 s, the proof at 8.1 s). With
+none by then, the MILP gets its whole ``time_limit``."""
+
+
+def _warm_start_milp(spec, shape: str, kw: dict):
+    """The MILP tube (uncertified) whose centre is the warm start, within ``WARM_START_S`` where
+    it finds a solution by then (module constant)."""
+    limit = float(kw.get("time_limit", SynthesisSettings.time_limit))
+    if limit > WARM_START_S:
+        try:
+            return synthesize(spec, shape=shape, verify=False, **{**kw, "time_limit": WARM_START_S})
+        except TubeTimeoutError:
+            pass
+    return synthesize(spec, shape=shape, verify=False, **kw)
 
 
 def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:
@@ -135,7 +157,7 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
     if reference is None:
-        coarse = synthesize(spec, shape=shape, verify=False, **kw)
+        coarse = _warm_start_milp(spec, shape, kw)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
         guess = warm_start(spec, system, coarse, steps)
