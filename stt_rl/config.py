@@ -3,11 +3,10 @@
     cfg = load("experiments/quickstart.toml", ["sac.num_envs=256", "run.seed=3"])
     cfg.sac.num_envs  # 256
 
-Overrides are ``section.key=value`` with the value parsed as a TOML literal (``3``, ``1e-3``,
-``true``, ``"mjx"``, ``[256, 256]``; a bare word that is not a TOML literal is taken as a string).
-Table-valued keys take dotted sub-keys: ``env.overrides.mass=2.0``. An unknown section or key is an
-error that lists the valid ones, a key of an earlier version one that names its new place, and a
-value of the wrong type one that names the key. The TOML reading and writing is ``config_io``.
+Overrides are ``section.key=value``, the value a TOML literal (``3``, ``1e-3``, ``true``, ``"mjx"``,
+``[256, 256]``; a bare word that is not one is a string); table-valued keys take dotted sub-keys
+(``env.overrides.mass=2.0``). An unknown section or key is an error listing the valid ones, a key
+of an earlier version one naming its new place, a value of the wrong type one naming the key.
 
 Paths inside a config file (``spec.path``, ``tube.path``) are relative to that file; paths given
 on the command line are relative to the current directory, and so is ``run.out_dir``.
@@ -23,11 +22,9 @@ from typing import Optional, Union
 from stt_rl.config_io import (ConfigError, bound, build_section, check_bound, dumps_tables, parse_override,
                               read_toml)
 
-__all__ = [
-    "Config", "EnvConfig", "SpecConfig", "TubeConfig", "RewardConfig", "SACConfig", "AidsConfig",
-    "RunConfig", "ConfigError", "MOVED", "SECTIONS", "BOUNDS", "load", "from_dict", "apply_overrides",
-    "check", "to_dict", "dumps", "parse_override",
-]
+__all__ = ["Config", "EnvConfig", "SpecConfig", "TubeConfig", "RewardConfig", "SACConfig", "AidsConfig",
+           "RunConfig", "ConfigError", "MOVED", "SECTIONS", "BOUNDS", "load", "from_dict", "apply_overrides",
+           "check", "to_dict", "dumps", "parse_override"]
 
 
 @dataclass(frozen=True)
@@ -114,6 +111,8 @@ class TubeConfig:
     """Preferred width per variable (rect) or radius (ball) where the spec leaves room."""
     time_limit: Optional[float] = None
     """MILP wall-clock limit in seconds."""
+    node_limit: Optional[int] = None
+    """MILP branch-and-bound nodes after which its best solution is taken (0: no limit)."""
     mip_gap: Optional[float] = None
     """Relative MILP gap at which the solver stops."""
     keep_margin: Optional[float] = None

@@ -1,6 +1,6 @@
-"""The warm start's MILP (plan._warm_start_milp): first within plan.WARM_START_S, its best
-solution so far taken; with none by then, again with the whole time limit; a time limit at or
-under the cap is the user's own (one solve)."""
+"""The warm start's MILP (plan._warm_start_milp): first with plan.WARM_START_NODES nodes, its
+best solution so far taken; with none by then, again to the MILP's own limits; a node limit the
+settings give is theirs (one solve)."""
 import pytest
 
 from stt_rl import plan
@@ -11,8 +11,8 @@ from stt_rl.tubes.errors import TubeTimeoutError
 def calls(monkeypatch):
     seen = []
 
-    def fake(spec, *, shape, verify, time_limit=None, **kw):
-        seen.append(time_limit)
+    def fake(spec, *, shape, verify, node_limit=None, **kw):
+        seen.append(node_limit)
         assert verify is False and shape == "rect" and kw == {"dt": 0.1}
         if fake.fail_first and len(seen) == 1:
             raise TubeTimeoutError("no solution yet")
@@ -26,19 +26,37 @@ def calls(monkeypatch):
 def test_the_cap_first(calls):
     seen, _ = calls
     assert plan._warm_start_milp("spec", "rect", {"dt": 0.1}) == "tube"
-    assert seen == [plan.WARM_START_S]
+    assert seen == [plan.WARM_START_NODES]
 
 
-def test_the_whole_limit_when_the_cap_finds_nothing(calls):
+def test_the_own_limits_when_the_cap_finds_nothing(calls):
     seen, fake = calls
     fake.fail_first = True
-    assert plan._warm_start_milp("spec", "rect", {"dt": 0.1, "time_limit": 60.0}) == "tube"
-    assert seen == [plan.WARM_START_S, 60.0]
+    assert plan._warm_start_milp("spec", "rect", {"dt": 0.1}) == "tube"
+    assert seen == [plan.WARM_START_NODES, None]
 
 
-def test_a_short_limit_is_the_users(calls):
+def test_a_node_limit_of_the_settings_is_theirs(calls):
     seen, fake = calls
     fake.fail_first = True
     with pytest.raises(TubeTimeoutError):
-        plan._warm_start_milp("spec", "rect", {"dt": 0.1, "time_limit": 2.0})
-    assert seen == [2.0]
+        plan._warm_start_milp("spec", "rect", {"dt": 0.1, "node_limit": 50})
+    assert seen == [50]
+
+
+def test_node_limit_is_a_checked_setting_handed_to_the_solver():
+    from pathlib import Path
+
+    from stt_rl.stl import spec_from_toml
+    from stt_rl.tubes import synthesize
+    from stt_rl.tubes.errors import TubeSettingsError
+    from stt_rl.tubes.settings import SynthesisSettings
+
+    for bad in (-1, 1.5, True):
+        with pytest.raises(TubeSettingsError, match="node_limit"):
+            SynthesisSettings(node_limit=bad)
+    spec = spec_from_toml((Path(__file__).resolve().parents[1] / "experiments" / "quickstart.toml").read_text())
+    free = synthesize(spec, shape="ball", dt=0.1, verify=False)
+    capped = synthesize(spec, shape="ball", dt=0.1, verify=False, node_limit=100000)
+    assert capped.meta["synthesis"]["settings"]["node_limit"] == 100000
+    assert capped.meta["synthesis"]["milp_margin"] == pytest.approx(free.meta["synthesis"]["milp_margin"])

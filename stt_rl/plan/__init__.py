@@ -29,7 +29,6 @@ import numpy as np
 
 from stt_rl.stl.formula import And, Always, Eventually, Or, Release, Until, nnf, subformulas
 from stt_rl.tubes.errors import TubeTimeoutError
-from stt_rl.tubes.settings import SynthesisSettings
 from stt_rl.tubes.synthesize import synthesize
 from stt_rl.xla import on_host
 
@@ -45,21 +44,21 @@ __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSetti
            "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
 
 
-WARM_START_S = 3.0
-"""Seconds the warm start's MILP gets before its best solution so far is taken: the warm start
-needs the MILP's logic (which region, which side, when), not a proven optimum, and HiGHS finds
-its solutions early and spends the rest proving them (a 30 s passage: the optimum at 0.8 s, the
-proof at 15.4 s; the 50 s door shuttle: 2% off the optimum at 2.7 s, the proof at 8.1 s). With
-none by then, the MILP gets its whole ``time_limit``."""
+WARM_START_NODES = 1500
+"""Branch-and-bound nodes the warm start's MILP gets before its best solution so far is taken:
+the warm start needs the MILP's logic (which region, which side, when), not a proven optimum, and
+HiGHS finds its solutions early and spends the rest proving them (a 30 s passage: the optimum at
+node 313, the proof at 8584, 15.4 s; the 50 s door shuttle: 2% off the optimum at node 1146, the
+proof at 3194). A node limit, not a time limit: the same warm start on every machine. With no
+solution by then, the MILP runs to its own limits."""
 
 
 def _warm_start_milp(spec, shape: str, kw: dict):
-    """The MILP tube (uncertified) whose centre is the warm start, within ``WARM_START_S`` where
-    it finds a solution by then (module constant)."""
-    limit = float(kw.get("time_limit", SynthesisSettings.time_limit))
-    if limit > WARM_START_S:
+    """The MILP tube (uncertified) whose centre is the warm start: its best solution after
+    ``WARM_START_NODES`` nodes, where it has one by then (module constant)."""
+    if not kw.get("node_limit"):
         try:
-            return synthesize(spec, shape=shape, verify=False, **{**kw, "time_limit": WARM_START_S})
+            return synthesize(spec, shape=shape, verify=False, **{**kw, "node_limit": WARM_START_NODES})
         except TubeTimeoutError:
             pass
     return synthesize(spec, shape=shape, verify=False, **kw)

@@ -259,6 +259,8 @@ class Model:
         cons = [LinearConstraint(self.A, self.A_lb, self.A_ub)] if self.A.shape[0] else []
         opts = {"time_limit": float(time_limit), "mip_rel_gap": self.st.mip_gap,
                 "disp": bool(os.environ.get("STT_RL_MILP_LOG")), "presolve": True}
+        if self.st.node_limit:
+            opts["node_limit"] = int(self.st.node_limit)
         c1 = np.zeros_like(self.c)
         c1[self.im] = -1.0
         has_reg = bool(np.any(self.c[self.ib + self.nb:] != 0))

@@ -77,6 +77,9 @@ class SynthesisSettings:
     """Preferred width (rect: a number or {var: width}) or radius (ball); 0: none."""
     time_limit: float = 30.0
     """MILP wall-clock limit (s)."""
+    node_limit: int = 0
+    """Branch-and-bound nodes after which the solver stops with its best solution so far (0:
+    no limit). Unlike time_limit it is deterministic: the same nodes on any machine."""
     mip_gap: float = 0.02
     """Relative MILP gap at which the solver stops."""
     keep_margin: float = 0.9
@@ -276,6 +279,7 @@ _CHECKS = {
     "width_weight": lambda k, v, st: _number(k, v, lo=0.0),
     "target_width": lambda k, v, st: _per_var_value(k, v, st, positive=False, allow_none=False),
     "time_limit": lambda k, v, st: _number(k, v, lo=0.0, lo_open=True, what="a positive number of seconds"),
+    "node_limit": lambda k, v, st: _integer(k, v, 0, 10 ** 9),
     "mip_gap": lambda k, v, st: _number(k, v, lo=0.0, hi=1.0, hi_open=True),
     "keep_margin": lambda k, v, st: _number(k, v, lo=0.0, lo_open=True, hi=1.0),
     "until": lambda k, v, st: _choice(("paper", "standard"))(k, v, st),
