@@ -60,3 +60,15 @@ def test_node_limit_is_a_checked_setting_handed_to_the_solver():
     capped = synthesize(spec, shape="ball", dt=0.1, verify=False, node_limit=100000)
     assert capped.meta["synthesis"]["settings"]["node_limit"] == 100000
     assert capped.meta["synthesis"]["milp_margin"] == pytest.approx(free.meta["synthesis"]["milp_margin"])
+
+
+def test_a_node_limit_is_named_in_the_timeout_error():
+    import types
+
+    from stt_rl.tubes.milp import timeout_error
+    from stt_rl.tubes.settings import SynthesisSettings
+
+    model = lambda st: types.SimpleNamespace(st=st, nb=12, rows=34)  # noqa: E731
+    capped = str(timeout_error(model(SynthesisSettings(node_limit=1500)), 30.0))
+    assert "time_limit=30 s or node_limit=1500 without finding a tube" in capped
+    assert "node_limit" not in str(timeout_error(model(SynthesisSettings()), 30.0))

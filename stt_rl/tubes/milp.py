@@ -422,9 +422,11 @@ def choice_error(groups, unsat, init) -> TubeInfeasibleError:
 
 
 def timeout_error(model: Model, time_limit: float) -> TubeTimeoutError:
-    """The solver hit its time limit before it found a tube."""
+    """The solver hit its time limit (or its node limit, where the settings give one) before it
+    found a tube."""
+    nodes = f" or node_limit={model.st.node_limit}" if model.st.node_limit else ""
     return TubeTimeoutError(
-        f"the MILP solver reached time_limit={time_limit:g} s without finding a tube "
+        f"the MILP solver reached time_limit={time_limit:g} s{nodes} without finding a tube "
         f"({model.nb} binaries, {model.rows} constraints). Raise it with "
         f"synthesize(..., time_limit=...) or `--time-limit` on the CLI, or make the problem "
         f"smaller (fewer segments, max_witnesses, a coarser cell)")
