@@ -170,29 +170,34 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class SACConfig:
-    """[sac]: the time-aware Soft Actor-Critic's own hyper-parameters (``stt_rl.sac.make_train``)."""
+    """[sac]: the time-aware Soft Actor-Critic's own hyper-parameters (``stt_rl.sac.make_train``).
+    The keys marked (preset) default to the preset's value (``stt_rl.defaults.PRESETS``)."""
 
-    num_envs: int = 64
-    """Parallel environments, stepped together (sharded over devices)."""
-    batch_size: int = 256
-    """Transitions per gradient update (global, over all devices)."""
-    updates_per_step: int = 8
-    """Gradient updates per vectorised env step, i.e. per num_envs transitions (as in brax)."""
+    preset: str = "auto"
+    """"cpu" (the settings that trained the case studies on a 2-core CPU), "gpu" (one GPU: many
+    envs, a large batch, a longer budget) or "auto" ("gpu" where JAX's backend is a GPU, else
+    "cpu"). It fills only the keys a config leaves out; the run records the one chosen."""
+    num_envs: Optional[int] = None
+    """Parallel environments, stepped together (sharded over devices) (preset)."""
+    batch_size: Optional[int] = None
+    """Transitions per gradient update (global, over all devices) (preset)."""
+    updates_per_step: Optional[int] = None
+    """Gradient updates per vectorised env step, i.e. per num_envs transitions (preset)."""
     hidden_sizes: tuple[int, ...] = (128, 128)
     """Widths of the actor's and critics' hidden layers."""
     layer_norm: bool = False
     """Layer norm after each hidden Dense layer."""
-    learning_rate: float = 1e-3
-    """Adam step size for actor, critics and temperature."""
+    learning_rate: Optional[float] = None
+    """Adam step size for actor, critics and temperature (preset)."""
     gamma: Optional[float] = None
     """Discount factor per transition. Default: from the time step, 1 - dt' / 3 s (dt' = dt x
     aids.action_repeat) clipped to [0.9, 0.999]: the agent looks about 3 s ahead whatever dt is."""
     tau: float = 0.005
     """Polyak rate of the target critics."""
-    buffer_size: int = 500_000
-    """Replay capacity in transitions (rounded down to a multiple of num_envs)."""
-    learning_starts: int = 3200
-    """Transitions collected with uniform random actions before the policy acts and learns."""
+    buffer_size: Optional[int] = None
+    """Replay capacity in transitions (rounded down to a multiple of num_envs) (preset)."""
+    learning_starts: Optional[int] = None
+    """Transitions collected with uniform random actions before the policy acts and learns (preset)."""
     target_entropy: Optional[float] = None
     """Target entropy of the temperature loss; None: -action_size."""
     init_alpha: float = 1.0
@@ -280,13 +285,15 @@ class RunConfig:
 
     total_steps: Optional[int] = None
     """Training length in env steps summed over environments (transitions x aids.action_repeat).
-    Default: 2000 x the horizon's steps, clipped to [400k, 4M] (a cap: see stop_at_satisfaction)."""
+    Default: 2000 x the horizon's steps, clipped to [400k, 4M] (a cap: see stop_at_satisfaction),
+    times the sac.preset's budget_scale (``stt_rl.defaults.PRESETS``; cpu 1)."""
     seed: int = 0
     """Seed of everything: networks, exploration, env resets, evaluation."""
     eval_every: Optional[int] = None
     """Evaluate (and checkpoint) every this many env steps. Default: max(6400, 16 x the horizon's
     steps): an evaluation (eval_episodes rollouts of the whole horizon) then costs about a tenth
-    of the training between two of them on a CPU."""
+    of the training between two of them on a CPU; and at least the sac.preset's eval_vector_steps
+    vector steps (num_envs x aids.action_repeat env steps each) within the budget (cpu: 0)."""
     eval_episodes: int = 1000
     """Deterministic rollouts per evaluation."""
     final_eval_episodes: int = 1000
@@ -337,16 +344,10 @@ _PATH_KEYS = {("spec", "path"), ("tube", "path")}
 
 # Keys of earlier versions, and where they went: a config that still has one gets an error
 # that names the new key instead of "unknown key".
-MOVED = {
-    ("sac", "tube_starts"): "aids.tube_starts",
-    ("sac", "tube_starts_shrink"): "aids.tube_starts_shrink",
-    ("sac", "tube_starts_rates"): "aids.tube_starts_rates",
-    ("sac", "tube_starts_window"): "aids.tube_starts_window",
-    ("sac", "tube_features"): "aids.tube_features",
-    ("sac", "tube_lookahead"): "aids.tube_lookahead",
-    ("sac", "train_episode_length"): "aids.episode_length",
-    ("sac", "action_repeat"): "aids.action_repeat",
-}
+MOVED = {("sac", k): f"aids.{k}" for k in ("tube_starts", "tube_starts_shrink", "tube_starts_rates",
+                                           "tube_starts_window", "tube_features", "tube_lookahead",
+                                           "action_repeat")}
+MOVED["sac", "train_episode_length"] = "aids.episode_length"
 
 
 # The range of every numeric key (each entry of a list key); a float key not listed must still be

@@ -154,10 +154,12 @@ def validate(cfg: Config) -> None:
     if a.reference_feedback and a.action_repeat > 1:
         raise ConfigError(f"aids.reference_feedback needs aids.action_repeat = 1 (the tracker's feedback "
                           f"acts every step; got {a.action_repeat})")
-    n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices
-    if d and (n % d or b % d):
+    if cfg.sac.preset not in defaults.PRESET_CHOICES:
+        raise ConfigError(f"sac.preset = {cfg.sac.preset!r}; choose one of {', '.join(defaults.PRESET_CHOICES)}")
+    n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices  # None: the preset's (resolve)
+    if d and n is not None and b is not None and (n % d or b % d):
         raise ConfigError(f"sac.num_devices={d} must divide sac.num_envs={n} and sac.batch_size={b}")
-    if n > 0 and cfg.sac.buffer_size // n < 2:
+    if n and cfg.sac.buffer_size is not None and cfg.sac.buffer_size // n < 2:
         raise ConfigError(f"sac.buffer_size={cfg.sac.buffer_size} holds fewer than 2 steps of sac.num_envs={n}")
 
 

@@ -245,12 +245,13 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     # A fresh run writes its files once the run is built: a start that fails leaves the
     # directory as it was, free for the corrected config.
     task = task_mod.build_task(cfg, run_dir if resume else None, clock.mark)
-    cfg = task.config  # every default chosen (task.resolve)
+    given, cfg = cfg, task.config  # every default chosen (task.resolve)
     trainer = task_mod.build_trainer(cfg, task.train_env)
     # With as many rollouts as the final evaluation's, it keeps the trajectories and serves it too.
     same_eval = cfg.run.eval_episodes == cfg.run.final_eval_episodes
     evaluate, eval_times = task_mod.build_evaluator(cfg, task, trainer, keep_trajectories=same_eval)
     os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
+    print(task_mod.defaults.preset_line(given, cfg), file=sys.stderr)  # config.toml records it
     if not resume and lead:
         with open(os.path.join(run_dir, "config.toml"), "w") as f:
             f.write(config_mod.dumps(cfg))
@@ -344,7 +345,6 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
         compile_pool.submit(f)
 
     writer = None
-
     t_run = time.time()
     t_prev, upd_prev, chunk_start = time.time(), None, chunk
     episodes_seen = blown_seen = 0.0

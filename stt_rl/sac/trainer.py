@@ -41,21 +41,15 @@ import optax
 from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+# The defaults of a SACConfig handed over with keys left out (None): sac.preset's values
+# (apply_preset) and the discount (default_gamma), as a run resolves them (stt_rl.task.resolve).
+from stt_rl.defaults import apply_preset, default_gamma
 from stt_rl.xla import compile_options
 
 from . import buffer as rb
 from .features import make_features
 from .networks import Actor, TwinCritic, squashed_sample
 from .update import METRICS, Batch, Learner, SACParams, sac_update
-
-GAMMA_HORIZON_S = 3.0
-"""The default discount looks about this far ahead: gamma = 1 - (transition's dt) / 3 s."""
-
-
-def default_gamma(step_dt: float) -> float:
-    """The discount when ``sac.gamma`` is left out: 1 - step_dt / GAMMA_HORIZON_S, clipped to
-    [0.9, 0.999]; `step_dt` is one transition's time (dt times the action repeat)."""
-    return float(np.clip(1.0 - float(step_dt) / GAMMA_HORIZON_S, 0.9, 0.999))
 
 AXIS = "data"
 
@@ -152,7 +146,9 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     observation is ``[x, t / t_f, extra...]``. `chunk_iterations`: vectorised env steps per
     ``train_chunk`` call; `devices`: those of the "data" mesh axis (default: ``choose_devices``).
     With ``env.action_repeat`` = k (``envs.aids.ActionRepeat``) each transition is k env steps.
+    The keys of sac.preset that `cfg` leaves out (None) are the preset's (``apply_preset``).
     """
+    cfg = apply_preset(cfg)
     k_rep = int(getattr(env, "action_repeat", 1))
     K = int(chunk_iterations)
     if K < 1:
