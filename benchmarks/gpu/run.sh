@@ -24,6 +24,14 @@
 #               BUDGET seconds a run (default 300); every run's metrics.csv and log tail in OUT_DIR/grid.tgz
 #       sweep:  time to satisfaction of SWEEP_CASE (default spacecraft; CONFIG_DIR default
 #               experiments/paper, where SAC trains) against num_envs and updates per step (SWEEP_POINTS, "num_envs:updates" pairs), seeds 0-2 vmapped
+#       preset: time to satisfaction with sac.preset=cpu, then sac.preset=gpu (stt_rl.defaults.PRESETS), of
+#               the paper-style configs (CONFIG_DIR, default experiments/paper, where SAC trains from
+#               scratch) in CASES (default "spacecraft turtlebot"; CASES=cartpole in a call of its own),
+#               seeds 0-2 vmapped, both budgets uncapped (run.total_steps=TOTAL, default 1e8: a run
+#               ends at 100% or at its timeout, the phase's BUDGET (default 560 s) shared out);
+#               these configs pin their [sac] keys, so the gpu side gets the table's values as
+#               overrides (benchmarks/gpu/preset_compare.py --overrides gpu), the cpu side runs them
+#               as pinned; time_to_satisfaction_preset_{cpu,gpu}_gpu.json, then preset_compare.py --compare
 # Results go to OUT_DIR (default $OUT, else benchmarks/results/gpu) as JSON, with log.txt.
 set -u
 phase=${1:?phase: tts, envs, cost or cartpole}
@@ -102,6 +110,29 @@ sweep)
             --override sac.num_envs=$n --override sac.updates_per_step=$u --runs-dir /tmp/sweep_${n}_$u \
             --out "$out/tts_sweep_${case}_n${n}_u${u}_gpu.json" 2>&1 | tee -a "$log"
     done
+    ;;
+preset)
+    deadline=$((SECONDS + ${BUDGET:-560}))
+    dir=${CONFIG_DIR:-experiments/paper}; read -ra cases <<<"${CASES:-spacecraft turtlebot}"
+    cfgs=(); for c in "${cases[@]}"; do cfgs+=("$dir/$c.toml"); done
+    mapfile -t gpu_ovs < <(python3 benchmarks/gpu/preset_compare.py --overrides gpu "${cfgs[@]}")
+    echo "gpu side: ${gpu_ovs[*]}" | tee -a "$log"
+    for p in cpu gpu; do
+        ovs=(--override "run.total_steps=${TOTAL:-100000000}")
+        if [ "$p" = cpu ]; then ovs+=(--override sac.preset=cpu); else for o in "${gpu_ovs[@]}"; do ovs+=(--override "$o"); done; fi
+        sides=$([ "$p" = cpu ] && echo 2 || echo 1)  # this side and those after it share what is left
+        t=$(( (deadline - SECONDS - 20) / (sides * ${#cases[@]}) )); [ -n "${TIMEOUT:-}" ] && t=$(left "$TIMEOUT")
+        [ "$t" -gt 20 ] || break
+        timeout $((t * ${#cases[@]} + 15)) python3 benchmarks/time_to_satisfaction.py --configs "$(IFS=,; echo "${cfgs[*]}")" \
+            --seeds 0,1,2 --vmap-seeds --timeout "$t" "${common[@]}" "${ovs[@]}" --runs-dir "/tmp/preset_$p" \
+            --out "$out/time_to_satisfaction_preset_${p}_gpu.json" 2>&1 | tee -a "$log"
+        for c in "${cases[@]}"; do
+            tail -n 3 "/tmp/preset_$p/${c}_seeds.log" >>"$log" 2>/dev/null
+            for f in seeds.csv config.toml; do cp "/tmp/preset_$p/${c}_seeds/$f" "$out/${c}_preset_${p}_$f" 2>/dev/null; done
+        done
+    done
+    python3 benchmarks/gpu/preset_compare.py --compare "$out/time_to_satisfaction_preset_cpu_gpu.json" \
+        "$out/time_to_satisfaction_preset_gpu_gpu.json" --json "$out/preset_compare_gpu.json" 2>&1 | tee -a "$log"
     ;;
 grid)
     IFS=';' read -ra vs <<<"${VARIANTS:--}"
