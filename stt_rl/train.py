@@ -251,8 +251,8 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
     same_eval = cfg.run.eval_episodes == cfg.run.final_eval_episodes
     evaluate, eval_times = task_mod.build_evaluator(cfg, task, trainer, keep_trajectories=same_eval)
     os.makedirs(run_dir, exist_ok=True)  # check_out_dir found where it can be made
-    print(task_mod.defaults.preset_line(given, cfg), file=sys.stderr)  # config.toml records it
     if not resume and lead:
+        print(task_mod.defaults.preset_line(given, cfg), file=sys.stderr)  # config.toml records it
         with open(os.path.join(run_dir, "config.toml"), "w") as f:
             f.write(config_mod.dumps(cfg))
         task_mod.save_run_tube(run_dir, task.tube, task_mod.run_record(cfg, task.spec, task.env.dt))
