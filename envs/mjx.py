@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import os
 import re
 from typing import Any, Callable, Mapping, Sequence
@@ -36,7 +37,7 @@ from envs import turtlebot as _turtlebot
 from envs.base import DynamicsEnv
 from envs.inputs import BoxInput
 
-__all__ = ["MjxEnv", "StateMap", "from_mjcf", "load_model", "state_map", "cartpole", "spacecraft",
+__all__ = ["MjxEnv", "StateMap", "ChassisMap", "from_mjcf", "load_model", "state_map", "cartpole", "spacecraft",
            "turtlebot"]
 
 _JOINT_KIND = {int(mujoco.mjtJoint.mjJNT_FREE): "free", int(mujoco.mjtJoint.mjJNT_BALL): "ball",
@@ -277,8 +278,56 @@ def spacecraft(cfg) -> MjxEnv:
                      camera=dict(lookat=(0.0, 0.0, 0.0), distance=7.0, azimuth=135.0, elevation=-25.0))
 
 
+@dataclasses.dataclass(frozen=True)
+class ChassisMap:
+    """The turtlebot's physical state (x, y, theta, v, omega) on its MJCF coordinates: the planar
+    joints' positions, the forward speed v along the heading and the yaw rate omega; written with
+    the wheels rolling (rim speeds v -+ omega b / 2), as a `StateMap` would be."""
+
+    names: tuple[str, ...]
+    pos: tuple[int, int, int]      # qpos of root_x, root_y, root_yaw
+    vel: tuple[int, int, int]      # qvel of the same
+    wheels: tuple[int, int]        # qvel of wheel_left, wheel_right
+    radius: float
+    track: float
+
+    def read(self, qpos, qvel):
+        th = qpos[self.pos[2]]
+        v = jnp.cos(th) * qvel[self.vel[0]] + jnp.sin(th) * qvel[self.vel[1]]
+        return jnp.stack([qpos[self.pos[0]], qpos[self.pos[1]], th, v, qvel[self.vel[2]]])
+
+    def write(self, qpos, qvel, x):
+        qpos = qpos.at[np.asarray(self.pos)].set(x[:3])
+        c, s, v, om = jnp.cos(x[2]), jnp.sin(x[2]), x[3], x[4]
+        half = 0.5 * self.track
+        qvel = qvel.at[np.asarray(self.vel)].set(jnp.stack([v * c, v * s, om]))
+        qvel = qvel.at[np.asarray(self.wheels)].set(jnp.stack([v - om * half, v + om * half]) / self.radius)
+        return qpos, qvel
+
+
+def _wheel_accel(m: mujoco.MjModel, radius: float) -> float:
+    """The most rim acceleration the wheels give the robot driving straight: the servos' torque
+    over the wheels' and the chassis' inertia, or the wheels' friction mu g, whichever is less."""
+    wheel = m.body("wheel_left")
+    j = m.joint("wheel_left")
+    spin = float(m.body_inertia[wheel.id][1] + m.dof_armature[j.dofadr[0]])
+    tau = float(np.max(np.abs(m.actuator_forcerange[0])))
+    mass = float(np.sum(m.body_mass))
+    torque = 2 * tau / (radius * (2 * spin / radius ** 2 + mass))
+    mu = float(m.geom("wheel_left").friction[0])
+    return min(torque, mu * float(np.linalg.norm(m.opt.gravity)))
+
+
 def turtlebot(cfg) -> MjxEnv:
-    """assets/turtlebot.xml driven as a unicycle: (v, omega) mapped onto the two wheel servos."""
+    """assets/turtlebot.xml driven as a unicycle: (v, omega) mapped onto the two wheel servos.
+
+    Its state is (x, y, theta, v, omega): the wheels need time to spin the chassis up, so the
+    speeds are state here (the analytic unicycle's are its input). ``env.planning_flow`` is the
+    model the planner plans on (``envs.turtlebot.driven_unicycle_flow``: rate-limited wheel
+    speeds and a turn rate capped where the wheels would skid, at a share of the limits read
+    from the model), ``env.tracking_flow`` the same at the full limits, on which the reference's
+    tracker is built, and ``env.tracking_inputs`` the commands that fly the reference on it
+    (``stt_rl.plan.system``). The initial speeds default to zero."""
     m = load_model("turtlebot")
     radius = float(m.geom("wheel_left").size[0])
     track = float(m.body("wheel_left").pos[1] - m.body("wheel_right").pos[1])
@@ -292,10 +341,31 @@ def turtlebot(cfg) -> MjxEnv:
 
     # (x, y, theta) are the planar joints root_x, root_y and root_yaw (theta unwrapped like the
     # analytic model's); root_z carries the wheels' load, the rest are the wheel angles.
-    env = from_mjcf(m, state={"x": "root_x", "y": "root_y", "theta": "root_yaw"},
-                    inputs=["wheel_left", "wheel_right"], input_set=_turtlebot.input_set(cfg),
-                    to_ctrl=to_ctrl, substeps=cfg.substeps or _turtlebot.DEFAULT_SUBSTEPS["mjx"],
-                    name="turtlebot", dt=cfg.dt, horizon=cfg.horizon, initial=cfg.initial,
-                    camera=dict(lookat=(15.0, 10.0, 0.0), distance=34.0, azimuth=90.0, elevation=-60.0))
+    joint = lambda n: m.joint(n)  # noqa: E731
+    smap = ChassisMap(_turtlebot.MJX_STATE_NAMES,
+                      tuple(int(joint(n).qposadr[0]) for n in ("root_x", "root_y", "root_yaw")),
+                      tuple(int(joint(n).dofadr[0]) for n in ("root_x", "root_y", "root_yaw")),
+                      tuple(int(joint(n).dofadr[0]) for n in ("wheel_left", "wheel_right")), radius, track)
+    initial = {"v": (0.0, 0.0), "omega": (0.0, 0.0), **dict(cfg.initial)}
+    substeps = cfg.substeps or _turtlebot.DEFAULT_SUBSTEPS["mjx"]
+    env = MjxEnv(m, substeps=substeps, state=smap, to_ctrl=to_ctrl, name="turtlebot",
+                 input_set=_turtlebot.input_set(cfg), dt=cfg.dt, horizon=cfg.horizon, initial=initial,
+                 camera=dict(lookat=(15.0, 10.0, 0.0), distance=34.0, azimuth=90.0, elevation=-60.0))
     env.wheel_radius, env.track = radius, track
+    # Its limits: the wheels' rim acceleration and the centripetal acceleration their friction
+    # holds. The planner's model gets a share of each (PLAN_ACCEL_SHARE); the tracker's, all.
+    env.wheel_accel = _wheel_accel(m, radius)
+    env.lateral_accel = float(m.geom("wheel_left").friction[0]) * float(np.linalg.norm(m.opt.gravity))
+    model = functools.partial(_turtlebot.driven_unicycle_flow, dt=cfg.dt, track=track)
+    env.planning_flow = functools.partial(model, wheel_accel=PLAN_ACCEL_SHARE * env.wheel_accel,
+                                          lateral_accel=PLAN_ACCEL_SHARE * env.lateral_accel)
+    env.tracking_flow = functools.partial(model, wheel_accel=env.wheel_accel, lateral_accel=env.lateral_accel)
+    env.tracking_inputs = _turtlebot.driven_inputs
     return env
+
+
+PLAN_ACCEL_SHARE = 0.6
+"""The share of the robot's accelerations (the wheels' rim acceleration, the centripetal
+acceleration before a skid) the planner's model allows: the input fraction bounds the commanded
+speeds, and this leaves the tracker acceleration to correct with (the reference's own use of the
+full acceleration left it none: from the initial set's corners it fell behind for good)."""

@@ -291,11 +291,14 @@ def tube_of(cfg: Config, spec, env_dt: float, env_cfg=None):
 
 
 def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
-    """``plan.plan_tube`` for the run's system: its analytic model where it has one (a plan
-    through contact dynamics on a CPU is slow), else its backend's."""
+    """``plan.plan_tube`` for the run's system: the model its backend gives the planner
+    (``env.planning_flow``: the MJX turtlebot's driven unicycle, whose speeds are state), else
+    its analytic model where it has one (a plan through contact dynamics on a CPU is slow),
+    else its backend's."""
     reg = envs.registration(cfg.env.name)
-    backend = "analytic" if reg.analytic is not None else cfg.env.backend
-    bare = envs.dynamics(cfg.env.name, backend, _config=env_cfg)
+    bare = envs.dynamics(cfg.env.name, cfg.env.backend, _config=env_cfg)
+    if cfg.env.backend != "analytic" and getattr(bare, "planning_flow", None) is None and reg.analytic is not None:
+        bare = envs.dynamics(cfg.env.name, "analytic", _config=env_cfg)
     milp = {k: v for k, v in kw.items() if k not in ("shape", "variables", "until")}
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
     until = kw.get("until", "paper")

@@ -38,7 +38,7 @@ from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import PlanSettings, Reference, plan_reference
 from .system import System, input_ratio, system_of
-from .tracker import tune_gains
+from .tracker import retrack, tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
            "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
@@ -176,6 +176,7 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
             f"of the limit). Not met:\n{lines}", culprits, ref.robustness, reference=ref, variables=tvars)
     # The tracker's gain scale: the one whose closed loops from the initial set keep the most
     # robustness in the worst case (module tracker); the tube is built around its runs.
+    ref, system = retrack(ref, system, settings)  # the tracker's own model, where it has one
     ref, tracking = tune_gains(ref, spec, system, until=until)
     t_track = time.perf_counter()
     try:

@@ -4,8 +4,9 @@
     x1 = sys.step(x0, sys.bounded(z))       # z unconstrained -> u inside 85% of the input set
 
 ``step`` is the environment's flow (``AnalyticEnv.flow``: the physical state after one ``dt`` with
-the input held), or for any other ``DynamicsEnv`` its pipeline step from a state built out of
-the physical state. ``bounded`` is a smooth map of R^m onto the interior of the input set scaled
+the input held), else the model of itself it gives the planner (``env.planning_flow``, e.g. the
+MJX turtlebot's driven unicycle), else for any other ``DynamicsEnv`` its pipeline step from a
+state built out of the physical state. ``bounded`` is a smooth map of R^m onto the interior of the input set scaled
 by ``input_fraction`` about its centre, so a planned input never exceeds that share of the limit.
 """
 from __future__ import annotations
@@ -28,6 +29,8 @@ class System(NamedTuple):
     fraction: float          # share of the input set the plan may use
     init_lo: np.ndarray      # the initial box over the whole state [n]
     init_hi: np.ndarray
+    track_step: Callable | None = None    # the model the tracker is built on, if not ``step``
+    track_inputs: Callable | None = None  # (states [T+1, n], inputs [T, m]) -> its commands
 
     @property
     def n(self) -> int:
@@ -107,9 +110,10 @@ def input_ratio(input_set, u) -> np.ndarray:
 
 
 def _step_of(env) -> Callable:
-    flow = getattr(env, "flow", None)
-    if callable(flow):
-        return flow
+    for name in ("flow", "planning_flow"):  # the env's own flow, else a model it gives the planner
+        flow = getattr(env, name, None)
+        if callable(flow):
+            return flow
     # Any other DynamicsEnv (MJX): a pipeline state built from the physical state, one step.
     return lambda x, u: env.physical_state(env.pipeline_step(env.init_pipeline(x), u))
 
@@ -128,4 +132,6 @@ def system_of(env, spec=None, *, input_fraction: float = 0.85) -> System:
         raise ValueError(f"the initial set does not bound the state variables {missing}")
     lo = np.asarray([float(np.min(initial[v])) for v in names], np.float32)
     hi = np.asarray([float(np.max(initial[v])) for v in names], np.float32)
-    return System(_step_of(env), names, float(env.dt), env.input_set, float(input_fraction), lo, hi)
+    track = getattr(env, "tracking_flow", None) if getattr(env, "flow", None) is None else None
+    return System(_step_of(env), names, float(env.dt), env.input_set, float(input_fraction), lo, hi,
+                  track, getattr(env, "tracking_inputs", None) if track is not None else None)

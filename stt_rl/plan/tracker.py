@@ -23,9 +23,10 @@ import numpy as np
 from stt_rl.stl import robustness as monitor
 
 from .funnel import _initial_states  # the drift envelope's starts
-from .lqr import closed_loop
+from .lqr import FD_STEP, closed_loop, tvlqr
+from .system import input_ratio
 
-__all__ = ["SCALES", "tune_gains"]
+__all__ = ["SCALES", "tune_gains", "retrack"]
 
 SCALES = (0.25, 0.5, 1.0, 2.0)
 """The gain scales tried (1: the TVLQR's own gains)."""
@@ -68,3 +69,23 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     if c == 1.0:
         return ref, report
     return ref._replace(gains=np.asarray(c * np.asarray(ref.gains), np.float32)), report
+
+
+def retrack(ref, system, settings):
+    """(ref, system) for the tracker where the system plans on one model and is tracked on
+    another (``System.track_step``: the same dynamics at its full limits where the plan kept a
+    share of them for the feedback, e.g. the MJX turtlebot's accelerations): the reference's
+    inputs are the commands that fly its states on the tracking model (``System.track_inputs``)
+    and its TVLQR gains are that model's. Unchanged where the system has one model."""
+    if system.track_step is None:
+        return ref, system
+    tracking = system._replace(step=system.track_step, track_step=None, track_inputs=None)
+    X = np.asarray(ref.states, np.float32)
+    U = np.asarray(system.saturate(jnp.asarray(system.track_inputs(X, np.asarray(ref.inputs, np.float32)))))
+    s = np.maximum(np.ptp(X, axis=0) / 2, 1e-3).astype(np.float32)
+    ul = system.input_scale()
+    K = tvlqr(tracking.step, jnp.asarray(X), jnp.asarray(U), settings.lqr_q * np.diag(1.0 / s ** 2),
+              settings.lqr_r * np.diag(1.0 / ul ** 2), FD_STEP * s, FD_STEP * ul)
+    ref = ref._replace(inputs=U.astype(np.float64), gains=np.asarray(K),
+                       peak_input_ratio=float(np.max(input_ratio(system.input_set, U))))
+    return ref, tracking
