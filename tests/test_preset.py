@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import tomllib
 
 import jax
 import pytest
@@ -72,7 +73,7 @@ def test_a_preset_fills_the_keys_left_out(built, name):
     # the run directory's config.toml records the preset chosen and its values
     text = C.dumps(cfg)
     assert f'preset = "{name}"' in text and f"num_envs = {p['num_envs']}" in text
-    assert C.from_dict(__import__("tomllib").loads(text)).sac == cfg.sac
+    assert C.from_dict(tomllib.loads(text)).sac == cfg.sac
     line = D.preset_line(given, cfg)
     assert line.startswith(f"sac.preset: {name}; from it: num_envs={p['num_envs']}, ") and "auto" not in line
 
