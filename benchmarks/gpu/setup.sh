@@ -6,12 +6,19 @@
 # Usage: source benchmarks/gpu/setup.sh
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several runs share one GPU (the suites)
 echo "setup.sh: $(python3 --version)"
-# One wheel at a time: a wheel built for another Python (mujoco-core's cp311 on a 3.12 machine) is
-# skipped with a note, not the end of the set-up (the analytic envs need no MuJoCo).
+# The wheels built for this Python (or for any): one built for another (mujoco-core's cp311 on a
+# 3.12 machine) is skipped with a note, not the end of the set-up (the analytic envs need no
+# MuJoCo). All in one pip call: with --target, each call replaces the top-level folders it
+# writes, and mujoco, mujoco-core and mujoco-mjx all write mujoco/.
+py=$(python3 -c 'import sys; print(f"cp{sys.version_info[0]}{sys.version_info[1]}")')
+wheels=()
 for w in .whl/*.whl; do
-    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site "$w" \
-        >/dev/null 2>&1 || echo "setup.sh: skipped $(basename "$w") (not for this Python or platform)"
+    b=$(basename "$w")
+    if [[ "$b" =~ -cp[0-9]+- && "$b" != *"-$py-"* ]]; then echo "setup.sh: skipped $b (not for $py)"; continue; fi
+    wheels+=("$w")
 done
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site "${wheels[@]}" \
+    >/dev/null 2>&1 || echo "setup.sh: pip could not install ${wheels[*]}"
 export PYTHONPATH="/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH}"
 missing=$(python3 - <<'PY'
 import importlib
