@@ -15,7 +15,8 @@ with these:
 - run.total_steps 2000 x the horizon's steps in [400k, 4M], run.eval_every max(6400, 16 x steps);
 - sac.num_envs, batch_size, updates_per_step, learning_rate, buffer_size, learning_starts: the
   values of the preset (sac.preset, ``PRESETS``), which also scales the budget and spaces the
-  evaluations (``preset_steps``); "auto" is "gpu" on a GPU backend, else "cpu".
+  evaluations (``preset_steps``); "auto" is AUTO_ON_GPU on a GPU backend ("cpu" for now: no
+  GPU row has beaten it there), else "cpu".
 
 The SAC trainer imports this module (the presets and ``default_gamma``, for a SACConfig handed
 to it directly), so it imports nothing of the env stack at module level (``choose`` does).
@@ -41,18 +42,24 @@ PRESETS = {
     # today's defaults: the settings that trained the case studies on the 2-core CPU
     "cpu": {"num_envs": 64, "batch_size": 256, "updates_per_step": 8, "learning_rate": 1e-3,
             "buffer_size": 500_000, "learning_starts": 3200, "eval_vector_steps": 0, "budget_scale": 1},
-    # one GPU, massively parallel off-policy RL (FastTD3, Parallel Q-Learning): 16x the envs,
-    # 8x the batch, 8 updates per vector step; the buffer 1024 vector steps (1M transitions),
-    # random actions for 8; evaluations at least 64 vector steps (512 updates) apart, so the
-    # critic's burn-in before the first (sac.actor_starts) has about the CPU's 400 updates; the
-    # budget 16x, the CPU's number of updates
-    "gpu": {"num_envs": 1024, "batch_size": 2048, "updates_per_step": 8, "learning_rate": 1e-3,
-            "buffer_size": 1_048_576, "learning_starts": 8192, "eval_vector_steps": 64, "budget_scale": 16},
+    # one GPU, massively parallel off-policy RL (FastTD3, Parallel Q-Learning): 4x the envs,
+    # 4x the batch (the CPU's replay ratio, 32), 8 updates per vector step; evaluations at least
+    # 32 vector steps apart, the budget 4x. Measured on one H100 (README, "Scaling to a GPU"):
+    # slower to 100% than "cpu" on the paper-style turtlebot (47.0 s against 26.8 s: 2.6M-6.5M
+    # env steps against 0.6M-0.9M), a little faster on the spacecraft (17.5 against 20.0 s), so
+    # "auto" does not take it (AUTO_ON_GPU). The first row tried (1024 envs, batch 2048, a 1M
+    # buffer, 64 vector steps, 16x) was slower on both (69.2 against 29.9 s; 19.0 against 17.0 s).
+    "gpu": {"num_envs": 256, "batch_size": 1024, "updates_per_step": 8, "learning_rate": 1e-3,
+            "buffer_size": 500_000, "learning_starts": 4096, "eval_vector_steps": 32, "budget_scale": 4},
 }
 PRESET_KEYS = ("num_envs", "batch_size", "updates_per_step", "learning_rate", "buffer_size", "learning_starts")
 """The SACConfig keys a preset fills (the rest of a PRESETS row are rules of the run's defaults)."""
 PRESET_CHOICES = ("auto", *PRESETS)
 GPU_BACKENDS = ("gpu", "cuda", "rocm")  # jax.default_backend() names that "auto" takes for a GPU
+AUTO_ON_GPU = "cpu"
+"""The row "auto" takes on a GPU: "cpu" until a GPU row beats it there (no row tried has: the
+time to 100% is the compilation's and the updates' latency, which more envs or a larger batch do
+not cut; README, "Scaling to a GPU or several")."""
 GAMMA_HORIZON_S = 3.0
 """The default discount looks about this far ahead: gamma = 1 - (transition's dt) / 3 s."""
 
@@ -64,10 +71,10 @@ def default_gamma(step_dt: float) -> float:
 
 
 def preset_name(preset: str) -> str:
-    """The PRESETS row of sac.preset `preset`: "auto" is "gpu" where JAX's default backend is a
-    GPU, else "cpu"; an unknown name is a ConfigError naming the key."""
+    """The PRESETS row of sac.preset `preset`: "auto" is AUTO_ON_GPU where JAX's default backend
+    is a GPU, else "cpu"; an unknown name is a ConfigError naming the key."""
     if preset == "auto":
-        return "gpu" if jax.default_backend() in GPU_BACKENDS else "cpu"
+        return AUTO_ON_GPU if jax.default_backend() in GPU_BACKENDS else "cpu"
     if preset not in PRESETS:
         raise ConfigError(f"sac.preset = {preset!r}; choose one of {', '.join(PRESET_CHOICES)}")
     return preset

@@ -54,7 +54,7 @@ def test_the_table():
         learning_starts=3200)
     assert D.PRESETS["cpu"]["eval_vector_steps"] == 0 and D.PRESETS["cpu"]["budget_scale"] == 1
     g = D.PRESETS["gpu"]
-    assert g["buffer_size"] >= max(1_000_000, 1000 * g["num_envs"])
+    assert g["buffer_size"] >= 1000 * g["num_envs"]  # 1000 vector steps at least
     assert g["learning_starts"] >= max(g["batch_size"], 4 * g["num_envs"])
     # the keys a preset fills default to None, so that it can tell them from explicit ones
     assert all(getattr(SACConfig(), k) is None for k in D.PRESET_KEYS) and SACConfig().preset == "auto"
@@ -85,8 +85,14 @@ def test_the_cpu_preset_keeps_the_earlier_defaults(built):
 
 
 def test_the_gpu_cadence_stays_within_a_pinned_budget(built):
+    g = D.PRESETS["gpu"]
     _, cfg = _resolve(built, overrides=["sac.preset=gpu"])  # quickstart.toml pins 25.6k env steps
-    assert cfg.run.total_steps == 25_600 and cfg.run.eval_every == 25_600
+    assert cfg.run.total_steps == 25_600
+    assert cfg.run.eval_every == min(25_600, max(6400, g["eval_vector_steps"] * g["num_envs"]))
+    small = (6400 + g["eval_vector_steps"] * g["num_envs"]) // 2  # between the default and the preset's cadence
+    assert 6400 < small < g["eval_vector_steps"] * g["num_envs"]
+    _, cfg = _resolve(built, overrides=["sac.preset=gpu", f"run.total_steps={small}"])
+    assert cfg.run.total_steps == small and cfg.run.eval_every == small
 
 
 def test_explicit_values_beat_the_preset(built):
@@ -107,8 +113,8 @@ def test_a_config_that_pins_its_keys_is_the_same_under_any_preset(built):
     assert D.preset_line(given, gpu) == "sac.preset: gpu; the config gives every key it sets"
 
 
-@pytest.mark.parametrize("backend, name", [("cpu", "cpu"), ("gpu", "gpu"), ("cuda", "gpu"), ("rocm", "gpu"),
-                                           ("tpu", "cpu")])
+@pytest.mark.parametrize("backend, name", [("cpu", "cpu"), ("gpu", D.AUTO_ON_GPU), ("cuda", D.AUTO_ON_GPU),
+                                           ("rocm", D.AUTO_ON_GPU), ("tpu", "cpu")])
 def test_auto_follows_the_backend(built, monkeypatch, backend, name):
     monkeypatch.setattr(jax, "default_backend", lambda: backend)
     given, cfg = _resolve(built)  # sac.preset left out: "auto"
@@ -126,7 +132,7 @@ def test_a_sac_config_handed_to_the_trainer_gets_the_preset():
     """make_train fills what a SACConfig built in code leaves out (benchmarks/cost_model.py does)."""
     sc = D.apply_preset(SACConfig(num_envs=16, hidden_sizes=(8,)))
     assert sc.preset == "cpu" and sc.num_envs == 16 and sc.learning_rate == 1e-3 and sc.batch_size == 256
-    assert D.apply_preset(SACConfig(preset="gpu")).num_envs == 1024
+    assert D.apply_preset(SACConfig(preset="gpu")).num_envs == D.PRESETS["gpu"]["num_envs"]
     with pytest.raises(ConfigError, match="sac.preset = 'big'; choose one of auto, cpu, gpu"):
         D.apply_preset(SACConfig(preset="big"))
 
@@ -222,7 +228,9 @@ def test_preset_compare_overrides_are_the_table():
     paper = [os.path.join(ROOT, "experiments", "paper", f"{c}.toml") for c in ("spacecraft", "turtlebot")]
     g = D.PRESETS["gpu"]
     ovs = pc.overrides("gpu", paper)
-    assert ovs[0] == "sac.preset=gpu" and ovs[-1] == f"run.eval_every={g['eval_vector_steps'] * g['num_envs']}"
+    pinned = max(C.load(p).run.eval_every for p in paper)  # the phase keeps a sparser cadence the configs pin
+    assert ovs[0] == "sac.preset=gpu"
+    assert ovs[-1] == f"run.eval_every={max(g['eval_vector_steps'] * g['num_envs'], pinned)}"
     cfg = C.load(paper[0], ovs)  # as the phase runs it: exactly the gpu row
     assert {k: getattr(cfg.sac, k) for k in D.PRESET_KEYS} == {k: g[k] for k in D.PRESET_KEYS}
     assert pc.overrides("cpu", paper) == ["sac.preset=cpu"] + [f"sac.{k}={D.PRESETS['cpu'][k]!r}" for k in D.PRESET_KEYS]
