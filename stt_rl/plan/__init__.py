@@ -36,7 +36,7 @@ from . import room
 from .dwell import plan_with_dwell, robustness_on
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
-from .reference import PlanSettings, Reference, plan_reference
+from .reference import PlanSettings, Programs, Reference, plan_reference
 from .system import System, input_ratio, system_of
 from .tracker import retrack, tune_gains
 
@@ -141,7 +141,17 @@ def _robustness(spec, ref: Reference, until: str, formula=None) -> float:
     return robustness_on(spec, ref.state_names, ref.states, ref.t[1] - ref.t[0], until, formula)
 
 
-def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None):
+def _plan_tube(spec, env, **kw):
+    pending: list = []  # the programs' compile thread, if any: not left running past the tube
+    try:
+        return _plan_tube_steps(spec, env, pending=pending, **kw)
+    finally:
+        for t in pending:
+            t.join()
+
+
+def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None,
+                     pending):
     t_start = time.perf_counter()
     system = system_of(env, spec, input_fraction=settings.input_fraction)
     dt = system.dt
@@ -156,11 +166,16 @@ def _plan_tube(spec, env, *, shape, variables, settings, until, margin_share, mi
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
     if reference is None:
+        # The planner's programs compile on a thread while the MILP solves (HiGHS lets go of
+        # the GIL): what the warm start sets is their arguments (reference.Programs).
+        programs = Programs(spec, system, settings, steps, until)
+        compiling = programs.start()
         coarse = _warm_start_milp(spec, shape, kw)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
         guess = warm_start(spec, system, coarse, steps)
-        ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until)
+        ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until, programs=programs)
+        pending.append(compiling)  # joined when the tube is done: the MPPI may still compile
     else:
         t_milp = time.perf_counter()
         tvars = tuple(variables) if variables is not None else tuple(spec.variables)

@@ -26,6 +26,7 @@ system drifts from it when it starts elsewhere in the initial set (``stt_rl.plan
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from functools import partial
 from typing import NamedTuple
@@ -42,8 +43,9 @@ from .lqr import FD_STEP, tvlqr
 from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
+from stt_rl.xla import on_host
 
-__all__ = ["PlanSettings", "Reference", "plan_reference", "state_scales", "FAST_COMPILE"]
+__all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "FAST_COMPILE"]
 
 # The planner's programs run for milliseconds and compile for seconds: XLA's cheapest backend
 # optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
@@ -156,12 +158,146 @@ def _calm(g: np.ndarray, width: int) -> np.ndarray:
     return out.astype(np.float32)
 
 
+class Programs:
+    """The planner's two programs for one (spec, system, settings, horizon): the iLQR (every
+    tracking, polish and gains stage) and the receding-horizon MPPI. What the warm start sets
+    (its path g, the state scales s, the robustness scale rs, the pull's weights) are their
+    arguments, so they can compile before it is known: ``start`` compiles them on a thread while
+    the caller solves the warm start's MILP (which releases the GIL)."""
+
+    def __init__(self, spec, system: System, settings: PlanSettings, T: int, until: str = "paper"):
+        st = self.settings = settings
+        self.system, self.T = system, int(T)
+        names = tuple(system.state_names)
+        idx = np.asarray([names.index(v) for v in spec.variables])
+        dt = system.dt
+        n, m = system.n, system.m
+        formula = nnf(spec.formula)
+        svars = tuple(spec.variables)
+        ul = system.input_scale()
+        H = self.H = _steps(st.window, dt, 10)
+        Rs = min(_steps(st.stride, dt, 1), H)
+        x0 = system.x0.astype(np.float32)
+        self.its = its = max(st.refine_iterations, st.track_iterations, 1)
+
+        def effort(Z):
+            u = system.bounded(Z) / ul
+            return (jnp.mean(jnp.sum(u ** 2, -1))
+                    + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
+
+        def window_objective(X, Z, known, g, rs, pull_w):
+            # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
+            rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
+                                  known=known, big=1e3 * rs)
+            # The window's own robustness (the executed past optimistic too): the spec so far is a
+            # minimum over time, flat in everything the past's worst violation already undercuts,
+            # and the sampler would let the window drift as far as that.
+            local = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
+                                    known=known, big=1e3 * rs, since=known - H + 1)
+            k = jnp.minimum(known, T)
+            pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
+            steps = jnp.arange(T + 1)
+            inside = ((steps > known - H) & (steps <= known)).astype(jnp.float32)
+            near = jnp.sum(inside[:, None] * pull_w * (X[:T + 1] - g) ** 2) / (H * rs ** 2)
+            return (rho + st.window_share * local) / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
+
+        def objective(X, Z, tau, w, g, wt, rs, pull_w):
+            """w = (tracking weight, robustness weight): one compiled iLQR serves every stage; wt
+            [T+1]: the tracking weight per step."""
+            rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
+            d = pull_w * (X - g) / rs
+            # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
+            # loses the input.
+            sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
+            # Polish: a small pull to the warm start over the whole horizon keeps the plan calm.
+            near = jnp.mean(jnp.sum(d * d, -1))
+            return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(wt[:, None] * d * d) - w[1] * st.running_pull * near
+                    - st.effort * effort(Z) - w[1] * 0.1 * sat)
+
+        Rm = st.lqr_r * np.diag(1.0 / ul ** 2)
+
+        def ilqr(X, Z, taus, count, w, follow, g, wt, s, rs, pull_w):
+            """``count`` iterations of ``refine`` on the objective with weights w (tracking: (1, 0)
+            with the tracking term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop
+            by a TVLQR along it (``follow`` = 1) or from the rollout of Z (0). Also returns the
+            inputs along (X, Z) and that TVLQR's gains: with ``count`` = 0, the reference's gains
+            come from this same program."""
+            obj = lambda X, Z, tau: objective(X, Z, tau, w, g, wt, rs, pull_w)  # noqa: E731
+            U = system.bounded(Z)
+            Q = st.lqr_q * jnp.diag(1.0 / s ** 2)
+            K = tvlqr(system.step, X, U, Q, Rm, FD_STEP * s, FD_STEP * ul)
+            Xn, Zn, _ = refine(obj, system, X, Z, follow * K, taus=taus, scales=s,
+                               curvature=w[0] * wt[:, None] * pull_w / rs ** 2, count=count)
+            return Xn, Zn, U, K
+
+        def sample(seed, g, rs, pull_w):
+            """Stage 1: receding-horizon MPPI, ``restarts`` runs at once."""
+            keys = jax.random.split(jax.random.PRNGKey(seed), st.restarts)
+            return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g, rs, pull_w),
+                                             system, x0, T, window=H, stride=Rs, samples=st.samples,
+                                             iterations=st.mppi_iterations, noise=st.noise, key=key))(keys)
+
+        self._ilqr = jax.jit(ilqr, compiler_options=PLAN_COMPILE)
+        self._sample = jax.jit(sample, compiler_options=SAMPLE_COMPILE)
+        f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
+        self._ilqr_args = (f32(T + 1, n), f32(T, m), f32(its), jax.ShapeDtypeStruct((), jnp.int32), f32(2), f32(),
+                           f32(T + 1, n), f32(T + 1), f32(n), f32(), f32(n))
+        self._sample_args = (jax.ShapeDtypeStruct((), jnp.int32), f32(T + 1, n), f32(), f32(n))
+        self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
+        self._lock = threading.Lock()
+
+    def start(self, busy=lambda: False):
+        """Compile the iLQR on a thread, then the MPPI if ``busy()`` is still true (the caller's
+        MILP still solving: the sampler is not always needed, and compiling it later would take
+        the CPU from the planner's own work). Returns the thread."""
+        import threading
+
+        def work():
+            with on_host():
+                self._compile("ilqr")
+                if busy():
+                    self._compile("sample")
+
+        t = threading.Thread(target=work, name="stt-rl-plan-compile", daemon=True)
+        t.start()
+        return t
+
+    def _compile(self, name: str):
+        """The program ``name``, compiled once (by whichever thread asks first; the other waits)."""
+        with self._lock:
+            entry = self._compiled.get(name)
+            if entry is None:
+                entry = self._compiled[name] = [threading.Event(), None]
+                mine = True
+            else:
+                mine = False
+        if mine:
+            fn, args = (self._ilqr, self._ilqr_args) if name == "ilqr" else (self._sample, self._sample_args)
+            try:
+                entry[1] = fn.lower(*args).compile()
+            finally:
+                entry[0].set()
+        entry[0].wait()
+        return entry[1] or (self._ilqr if name == "ilqr" else self._sample)
+
+    def ilqr(self, X, Z, taus, count, w, follow, g, wt, s, rs, pull_w):
+        f = lambda a: np.asarray(a, np.float32)  # noqa: E731
+        return self._compile("ilqr")(f(X), f(Z), f(taus), np.int32(count), f(w), np.float32(follow), f(g), f(wt),
+                                     f(s), np.float32(rs), f(pull_w))
+
+    def sample(self, seed, g, rs, pull_w):
+        return self._compile("sample")(np.int32(seed), np.asarray(g, np.float32), np.float32(rs),
+                                       np.asarray(pull_w, np.float32))
+
+
 def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSettings(), *,
-                   tracked=(), until: str = "paper") -> Reference:
+                   tracked=(), until: str = "paper", programs: Programs | None = None) -> Reference:
     """Plan a reference for ``spec`` on ``system`` from the warm start ``guess`` [T+1, n]
     (T = horizon / dt; its components named in ``tracked`` are pulled towards). Returns the
     best candidate (``Reference``), judged by the monitor; its robustness may be <= 0 when
-    nothing better was found: the caller decides what that means."""
+    nothing better was found: the caller decides what that means. ``programs``: the planner's
+    programs for these (spec, system, settings, T, until), perhaps compiled already
+    (``Programs.start``); made here otherwise."""
     st = settings
     names = tuple(system.state_names)
     idx = np.asarray([names.index(v) for v in spec.variables])
@@ -171,68 +307,17 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     x0 = system.x0.astype(np.float32)
     guess[0] = x0
     s = state_scales(guess, system)
-    formula = nnf(spec.formula)
     svars = tuple(spec.variables)
     r0 = float(monitor(spec.formula, guess[:, idx], dt, variables=svars, until=until))
     rs = max(abs(r0), 0.05) if math.isfinite(r0) else 1.0  # the spec's robustness units
-    ul = system.input_scale()
     pull_w = np.zeros(n, np.float32)
     pull_w[[names.index(v) for v in tracked]] = 1.0
     g = guess  # an argument of the programs, not a constant baked into them
-    H = _steps(st.window, dt, 10)
-    Rs = min(_steps(st.stride, dt, 1), H)
+    progs = programs if programs is not None else Programs(spec, system, st, T, until)
+    its = progs.its
 
-    def effort(Z):
-        u = system.bounded(Z) / ul
-        return (jnp.mean(jnp.sum(u ** 2, -1))
-                + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
-
-    def window_objective(X, Z, known, g):
-        # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
-        rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
-                              known=known, big=1e3 * rs)
-        # The window's own robustness (the executed past optimistic too): the spec so far is a
-        # minimum over time, flat in everything the past's worst violation already undercuts,
-        # and the sampler would let the window drift as far as that.
-        local = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
-                                known=known, big=1e3 * rs, since=known - H + 1)
-        k = jnp.minimum(known, T)
-        pull = jnp.sum(pull_w * (X[k] - g[k]) ** 2) / rs ** 2  # in the spec's robustness units
-        steps = jnp.arange(T + 1)
-        inside = ((steps > known - H) & (steps <= known)).astype(jnp.float32)
-        near = jnp.sum(inside[:, None] * pull_w * (X[:T + 1] - g) ** 2) / (H * rs ** 2)
-        return (rho + st.window_share * local) / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
-
-    def objective(X, Z, tau, w, g, wt):
-        """w = (tracking weight, robustness weight): one compiled iLQR serves every stage; wt
-        [T+1]: the tracking weight per step."""
-        rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
-        d = pull_w * (X - g) / rs
-        # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
-        # loses the input.
-        sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
-        # Polish: a small pull to the warm start over the whole horizon keeps the plan calm.
-        near = jnp.mean(jnp.sum(d * d, -1))
-        return (w[1] * rho / rs - w[0] * 0.5 * jnp.sum(wt[:, None] * d * d) - w[1] * st.running_pull * near
-                - st.effort * effort(Z) - w[1] * 0.1 * sat)
-
-    its = max(st.refine_iterations, st.track_iterations, 1)
-    Q = st.lqr_q * np.diag(1.0 / s ** 2)
-    Rm = st.lqr_r * np.diag(1.0 / ul ** 2)
-
-    @partial(jax.jit, compiler_options=PLAN_COMPILE)
     def ilqr(X, Z, taus, count, w, follow, g, wt):
-        """``count`` iterations of ``refine`` on the objective with weights w (tracking: (1, 0)
-        with the tracking term's curvature; polish: (0, 1)), from (X, Z) followed in closed loop
-        by a TVLQR along it (``follow`` = 1) or from the rollout of Z (0). Also returns the
-        inputs along (X, Z) and that TVLQR's gains: with ``count`` = 0, the reference's gains
-        come from this same program."""
-        obj = lambda X, Z, tau: objective(X, Z, tau, w, g, wt)  # noqa: E731
-        U = system.bounded(Z)
-        K = tvlqr(system.step, X, U, Q, Rm, FD_STEP * s, FD_STEP * ul)
-        Xn, Zn, _ = refine(obj, system, X, Z, follow * K, taus=taus, scales=s,
-                           curvature=w[0] * wt[:, None] * pull_w / rs ** 2, count=count)
-        return Xn, Zn, U, K
+        return progs.ilqr(X, Z, taus, count, w, follow, g, wt, s, rs, pull_w)
 
     rho_taus = np.asarray(rs * np.geomspace(st.tau[0], st.tau[1], its), np.float32)
     zero_taus = np.full((its,), rs * st.tau[1], np.float32)
@@ -246,13 +331,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                             ones)
         return np.asarray(Xp), np.asarray(Zp)
 
-    @partial(jax.jit, compiler_options=SAMPLE_COMPILE)
     def sample(seed, g):
-        """Stage 1: receding-horizon MPPI, ``restarts`` runs at once."""
-        keys = jax.random.split(jax.random.PRNGKey(seed), st.restarts)
-        return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g), system, x0, T, window=H, stride=Rs,
-                                         samples=st.samples, iterations=st.mppi_iterations,
-                                         noise=st.noise, key=key))(keys)
+        return progs.sample(seed, g, rs, pull_w)
 
     track_idx = np.asarray([names.index(v) for v in tracked], int)
     g_calm = _calm(g, _steps(st.join_smooth, dt, 1)) if st.join_smooth > 0 else g
