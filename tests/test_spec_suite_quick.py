@@ -220,4 +220,6 @@ def test_heldout_configs_are_minimal_and_parse(path):
     assert set(doc["env"]) == {"name"} and set(doc["tube"]) == {"shape"} and set(doc["run"]) == {"out_dir"}
     assert config_mod.load(str(path)).env.name == doc["env"]["name"]
     spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
-    assert spec.formula.horizon <= spec.horizon and set(spec.initial) == set(spec.variables)
+    assert spec.formula.horizon <= spec.horizon
+    # an initial set over every variable, or none (the env's own: tb_errands_default_start)
+    assert set(spec.initial) in (set(spec.variables), set())

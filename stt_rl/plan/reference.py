@@ -253,10 +253,13 @@ class Programs:
         import threading
 
         def work():
-            with on_host():
-                self._compile("ilqr")
-                if busy():
-                    self._compile("sample")
+            try:
+                with on_host():
+                    self._compile("ilqr")
+                    if busy():
+                        self._compile("sample")
+            except Exception:  # noqa: BLE001 -- the planner's own call compiles it again and reports
+                pass
 
         t = threading.Thread(target=work, name="stt-rl-plan-compile", daemon=True)
         t.start()
@@ -276,7 +279,7 @@ class Programs:
             try:
                 entry[1] = fn.lower(*args).compile()
             finally:
-                entry[0].set()
+                entry[0].set()  # on a failure entry[1] stays None: the jitted program serves
         entry[0].wait()
         return entry[1] or (self._ilqr if name == "ilqr" else self._sample)
 
