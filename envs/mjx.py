@@ -341,11 +341,10 @@ def turtlebot(cfg) -> MjxEnv:
 
     # (x, y, theta) are the planar joints root_x, root_y and root_yaw (theta unwrapped like the
     # analytic model's); root_z carries the wheels' load, the rest are the wheel angles.
-    joint = lambda n: m.joint(n)  # noqa: E731
     smap = ChassisMap(_turtlebot.MJX_STATE_NAMES,
-                      tuple(int(joint(n).qposadr[0]) for n in ("root_x", "root_y", "root_yaw")),
-                      tuple(int(joint(n).dofadr[0]) for n in ("root_x", "root_y", "root_yaw")),
-                      tuple(int(joint(n).dofadr[0]) for n in ("wheel_left", "wheel_right")), radius, track)
+                      tuple(int(m.joint(n).qposadr[0]) for n in ("root_x", "root_y", "root_yaw")),
+                      tuple(int(m.joint(n).dofadr[0]) for n in ("root_x", "root_y", "root_yaw")),
+                      tuple(int(m.joint(n).dofadr[0]) for n in ("wheel_left", "wheel_right")), radius, track)
     initial = {"v": (0.0, 0.0), "omega": (0.0, 0.0), **dict(cfg.initial)}
     substeps = cfg.substeps or _turtlebot.DEFAULT_SUBSTEPS["mjx"]
     env = MjxEnv(m, substeps=substeps, state=smap, to_ctrl=to_ctrl, name="turtlebot",

@@ -166,8 +166,8 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
     if reference is None:
-        # The planner's programs compile on a thread while the MILP solves (HiGHS lets go of
-        # the GIL): what the warm start sets is their arguments (reference.Programs).
+        # The planner's iLQR compiles on a thread while the MILP solves (HiGHS lets go of the
+        # GIL): what the warm start sets is its arguments (reference.Programs).
         programs = Programs(spec, system, settings, steps, until)
         compiling = programs.start()
         coarse = _warm_start_milp(spec, shape, kw)
@@ -175,7 +175,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         tvars = tuple(coarse.variables)
         guess = warm_start(spec, system, coarse, steps)
         ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until, programs=programs)
-        pending.append(compiling)  # joined when the tube is done: the MPPI may still compile
+        pending.append(compiling)  # joined once the tube is done (on an error it may still compile)
     else:
         t_milp = time.perf_counter()
         tvars = tuple(variables) if variables is not None else tuple(spec.variables)

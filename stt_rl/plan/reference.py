@@ -162,8 +162,8 @@ class Programs:
     """The planner's two programs for one (spec, system, settings, horizon): the iLQR (every
     tracking, polish and gains stage) and the receding-horizon MPPI. What the warm start sets
     (its path g, the state scales s, the robustness scale rs, the pull's weights) are their
-    arguments, so they can compile before it is known: ``start`` compiles them on a thread while
-    the caller solves the warm start's MILP (which releases the GIL)."""
+    arguments, so they can compile before it is known: ``start`` compiles the iLQR on a thread
+    while the caller solves the warm start's MILP (which releases the GIL)."""
 
     def __init__(self, spec, system: System, settings: PlanSettings, T: int, until: str = "paper"):
         st = self.settings = settings
@@ -246,18 +246,13 @@ class Programs:
         self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
         self._lock = threading.Lock()
 
-    def start(self, busy=lambda: False):
-        """Compile the iLQR on a thread, then the MPPI if ``busy()`` is still true (the caller's
-        MILP still solving: the sampler is not always needed, and compiling it later would take
-        the CPU from the planner's own work). Returns the thread."""
-        import threading
-
+    def start(self):
+        """Compile the iLQR on a thread (the MPPI compiles when first needed: the sampler is
+        not always needed, and compiled beside the MILP it slowed both). Returns the thread."""
         def work():
             try:
                 with on_host():
                     self._compile("ilqr")
-                    if busy():
-                        self._compile("sample")
             except Exception:  # noqa: BLE001 -- the planner's own call compiles it again and reports
                 pass
 

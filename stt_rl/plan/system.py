@@ -6,8 +6,9 @@
 ``step`` is the environment's flow (``AnalyticEnv.flow``: the physical state after one ``dt`` with
 the input held), else the model of itself it gives the planner (``env.planning_flow``, e.g. the
 MJX turtlebot's driven unicycle), else for any other ``DynamicsEnv`` its pipeline step from a
-state built out of the physical state. ``bounded`` is a smooth map of R^m onto the interior of the input set scaled
-by ``input_fraction`` about its centre, so a planned input never exceeds that share of the limit.
+state built out of the physical state. ``bounded`` is a smooth map of R^m onto the interior of
+the input set scaled by ``input_fraction`` about its centre, so a planned input never exceeds
+that share of the limit.
 """
 from __future__ import annotations
 
