@@ -29,17 +29,10 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from benchmarks.spec_suite.suite import _median  # noqa: E402  (the suite's: None when empty or not finite)
+
 STARTUP = ("imports", "build", "tube", "tracing", "compilation")
 """The phases (``stt_rl.timings``) before and beside training that "after compilation" leaves out."""
-
-
-def _median(xs):
-    xs = sorted(xs)
-    if not xs:
-        return None
-    n = len(xs)
-    m = xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
-    return m if math.isfinite(m) else None
 
 
 def after_compilation(row: dict):
