@@ -174,9 +174,9 @@ class SACConfig:
     The keys marked (preset) default to the preset's value (``stt_rl.defaults.PRESETS``)."""
 
     preset: str = "auto"
-    """"cpu" (the settings that trained the case studies on a 2-core CPU), "gpu" (one GPU: many
-    envs, a large batch, a longer budget) or "auto" ("gpu" where JAX's backend is a GPU, else
-    "cpu"). It fills only the keys a config leaves out; the run records the one chosen."""
+    """"cpu" (the settings that trained the case studies on a 2-core CPU), "gpu" (one GPU: more
+    envs, a larger batch, a longer budget) or "auto" ("cpu" for now on every backend:
+    ``defaults.AUTO_ON_GPU``). It fills only the keys a config leaves out; the run records it."""
     num_envs: Optional[int] = None
     """Parallel environments, stepped together (sharded over devices) (preset)."""
     batch_size: Optional[int] = None

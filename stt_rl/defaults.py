@@ -31,7 +31,7 @@ import numpy as np
 from stt_rl.config import Config
 from stt_rl.config_io import ConfigError
 
-__all__ = ["choose", "PRESETS", "PRESET_KEYS", "PRESET_CHOICES", "preset_name", "apply_preset",
+__all__ = ["choose", "PRESETS", "PRESET_KEYS", "PRESET_CHOICES", "preset_name", "check_preset", "apply_preset",
            "preset_steps", "preset_line", "default_gamma", "GAMMA_HORIZON_S"]
 
 # sac.preset: the values of the SAC keys a config leaves out (None), and two rules of the run's
@@ -73,11 +73,16 @@ def default_gamma(step_dt: float) -> float:
 def preset_name(preset: str) -> str:
     """The PRESETS row of sac.preset `preset`: "auto" is AUTO_ON_GPU where JAX's default backend
     is a GPU, else "cpu"; an unknown name is a ConfigError naming the key."""
+    check_preset(preset)
     if preset == "auto":
         return AUTO_ON_GPU if jax.default_backend() in GPU_BACKENDS else "cpu"
-    if preset not in PRESETS:
-        raise ConfigError(f"sac.preset = {preset!r}; choose one of {', '.join(PRESET_CHOICES)}")
     return preset
+
+
+def check_preset(preset: str) -> None:
+    """A ConfigError naming sac.preset where `preset` is not one of PRESET_CHOICES."""
+    if preset not in PRESET_CHOICES:
+        raise ConfigError(f"sac.preset = {preset!r}; choose one of {', '.join(PRESET_CHOICES)}")
 
 
 def apply_preset(sc):

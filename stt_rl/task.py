@@ -154,8 +154,7 @@ def validate(cfg: Config) -> None:
     if a.reference_feedback and a.action_repeat > 1:
         raise ConfigError(f"aids.reference_feedback needs aids.action_repeat = 1 (the tracker's feedback "
                           f"acts every step; got {a.action_repeat})")
-    if cfg.sac.preset not in defaults.PRESET_CHOICES:
-        raise ConfigError(f"sac.preset = {cfg.sac.preset!r}; choose one of {', '.join(defaults.PRESET_CHOICES)}")
+    defaults.check_preset(cfg.sac.preset)
     n, b, d = cfg.sac.num_envs, cfg.sac.batch_size, cfg.sac.num_devices  # None: the preset's (resolve)
     if d and n is not None and b is not None and (n % d or b % d):
         raise ConfigError(f"sac.num_devices={d} must divide sac.num_envs={n} and sac.batch_size={b}")

@@ -392,7 +392,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                     _diverged("evaluation rollouts", row["eval_nonfinite"], cfg.run.eval_episodes, env_steps)
                     if is_eval and row["eval_nonfinite"] > DIVERGED_SHARE * cfg.run.eval_episodes else None)
         if diverged is not None:
-            for c in (c for c in (writer, mgr) if c is not None):
+            for c in [c for c in (writer, mgr) if c is not None]:
                 c.close()
             raise diverged
         # The row goes first: a kill between the two leaves a row past the last checkpoint, which

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -166,8 +165,8 @@ class Programs:
     while the caller solves the warm start's MILP (which releases the GIL)."""
 
     def __init__(self, spec, system: System, settings: PlanSettings, T: int, until: str = "paper"):
-        st = self.settings = settings
-        self.system, self.T = system, int(T)
+        st = settings
+        T = int(T)
         names = tuple(system.state_names)
         idx = np.asarray([names.index(v) for v in spec.variables])
         dt = system.dt
@@ -175,7 +174,7 @@ class Programs:
         formula = nnf(spec.formula)
         svars = tuple(spec.variables)
         ul = system.input_scale()
-        H = self.H = _steps(st.window, dt, 10)
+        H = _steps(st.window, dt, 10)
         Rs = min(_steps(st.stride, dt, 1), H)
         x0 = system.x0.astype(np.float32)
         self.its = its = max(st.refine_iterations, st.track_iterations, 1)
@@ -237,12 +236,15 @@ class Programs:
                                              system, x0, T, window=H, stride=Rs, samples=st.samples,
                                              iterations=st.mppi_iterations, noise=st.noise, key=key))(keys)
 
-        self._ilqr = jax.jit(ilqr, compiler_options=PLAN_COMPILE)
-        self._sample = jax.jit(sample, compiler_options=SAMPLE_COMPILE)
         f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
-        self._ilqr_args = (f32(T + 1, n), f32(T, m), f32(its), jax.ShapeDtypeStruct((), jnp.int32), f32(2), f32(),
-                           f32(T + 1, n), f32(T + 1), f32(n), f32(), f32(n))
-        self._sample_args = (jax.ShapeDtypeStruct((), jnp.int32), f32(T + 1, n), f32(), f32(n))
+        i32 = jax.ShapeDtypeStruct((), jnp.int32)
+        # name -> (the jitted program, the shapes it compiles for)
+        self._programs = {
+            "ilqr": (jax.jit(ilqr, compiler_options=PLAN_COMPILE),
+                     (f32(T + 1, n), f32(T, m), f32(its), i32, f32(2), f32(), f32(T + 1, n), f32(T + 1), f32(n), f32(),
+                      f32(n))),
+            "sample": (jax.jit(sample, compiler_options=SAMPLE_COMPILE), (i32, f32(T + 1, n), f32(), f32(n))),
+        }
         self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
         self._lock = threading.Lock()
 
@@ -269,14 +271,14 @@ class Programs:
                 mine = True
             else:
                 mine = False
+        fn, args = self._programs[name]
         if mine:
-            fn, args = (self._ilqr, self._ilqr_args) if name == "ilqr" else (self._sample, self._sample_args)
             try:
                 entry[1] = fn.lower(*args).compile()
             finally:
                 entry[0].set()  # on a failure entry[1] stays None: the jitted program serves
         entry[0].wait()
-        return entry[1] or (self._ilqr if name == "ilqr" else self._sample)
+        return entry[1] or fn
 
     def ilqr(self, X, Z, taus, count, w, follow, g, wt, s, rs, pull_w):
         f = lambda a: np.asarray(a, np.float32)  # noqa: E731
