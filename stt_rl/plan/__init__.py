@@ -192,7 +192,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
     # The tracker's gain scale: the one whose closed loops from the initial set keep the most
     # robustness in the worst case (module tracker); the tube is built around its runs.
     ref, system = retrack(ref, system, settings)  # the tracker's own model, where it has one
-    ref, tracking = tune_gains(ref, spec, system, until=until)
+    ref, tracking = tune_gains(ref, spec, system, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r)
     t_track = time.perf_counter()
     try:
         tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,

@@ -13,20 +13,38 @@ run from the corners of the initial box and random states in it (the drift envel
 largest worst case is kept (ties, within ``TIE``: the one nearest 1). The drift envelope, and so
 the tube, is then built around the chosen tracker's runs, and the training corrects that tracker
 (``aids.reference_feedback``).
+
+The gains themselves come in four families, each scaled and judged so. The planner's TVLQR
+weighs the states by 1 / s^2 with s the warm start's scales (``reference.state_scales``), which
+weigh a small variable far above a large one whatever the spec asks of them; from an initial set
+as wide as the spec's margin such a tracker may never remove the error in the large one (the
+held-out ``cp_implies_slow_cart``: the cart's 0.1 m of initial spread kept up to the goal, the
+spec met from 91.4% of 1000 starts). The other three are TVLQRs along the reference with
+s = e^a r^(1-a) (``WEIGHINGS``): r the reference's own range, e what the spec tolerates
+(Bryson's rule: e_i = rho / max |c_i| over the atoms that read variable i, rho the reference's
+robustness, c_i its coefficient there, 1 in a region; r_i where no atom reads it), a in
+{0, 0.5, 1}. On that spec the tolerances' TVLQR meets it from 100% of 1000 starts (worst 0.049
+against the reference's 0.077); where the spec's tolerance is far below a variable's range the
+same weights saturate the input and diverge (the upright cart-poles), and the worst case keeps
+another family. Ties go to the planner's gains, then to the order of ``WEIGHINGS``.
 """
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from stt_rl.stl import robustness as monitor
+from stt_rl.stl.formula import Abs, InRegion, Linear, subformulas
 
 from .funnel import _initial_states  # the drift envelope's starts
 from .lqr import FD_STEP, closed_loop, tvlqr
+from .reference import FAST_COMPILE
 from .system import input_ratio
 
-__all__ = ["SCALES", "tune_gains", "retrack"]
+__all__ = ["SCALES", "WEIGHINGS", "tune_gains", "tolerance_scales", "weight_scales", "retrack"]
 
 SCALES = (0.25, 0.5, 1.0, 2.0)
 """The gain scales tried (1: the TVLQR's own gains)."""
@@ -34,41 +52,99 @@ TIE = 1e-3
 """Worst-case robustness within this of the best counts as a tie (in the spec's units)."""
 
 
+WEIGHINGS = (("range", 0.0), ("mixed", 0.5), ("tolerance", 1.0))
+"""The TVLQR families tried beside the planner's own gains: state weights 1 / s^2 with
+s = e^a r^(1-a), e the spec's tolerances and r the reference's range (``weight_scales``)."""
+
+
+def _coefficients(spec, names) -> np.ndarray:
+    """The largest |coefficient| of each state over the spec's atoms (1 in a region; 0: unread)."""
+    coef = np.zeros(len(names))
+    for f in subformulas(spec.formula):
+        if isinstance(f, (Linear, Abs)):
+            for v, c in f.terms:
+                coef[names.index(v)] = max(coef[names.index(v)], abs(c))
+        elif isinstance(f, InRegion):
+            for v in f.region.variables:
+                coef[names.index(v)] = max(coef[names.index(v)], 1.0)
+    return coef
+
+
+def _range(ref, system) -> np.ndarray:
+    span = np.maximum(np.ptp(np.asarray(ref.states, np.float64), axis=0) / 2, system.init_hi - system.init_lo)
+    return np.maximum(span, 1e-3)
+
+
+def tolerance_scales(spec, ref, system) -> np.ndarray:
+    """The errors e [n] the spec tolerates about ``ref`` (module docstring): its robustness over
+    the largest coefficient of each state in the spec's atoms (1 in a region), and for a state no
+    atom reads the reference's range there (half of it, at least the initial set's width)."""
+    coef = _coefficients(spec, tuple(system.state_names))
+    rho = max(float(ref.robustness), 1e-3)
+    return np.where(coef > 0, rho / np.maximum(coef, 1e-12), _range(ref, system)).astype(np.float32)
+
+
+def weight_scales(spec, ref, system, a: float) -> np.ndarray:
+    """s = e^a r^(1-a) [n]: the tolerances e (``tolerance_scales``) and the reference's range r
+    mixed geometrically (a = 0: the range, 1: the tolerances)."""
+    e = tolerance_scales(spec, ref, system).astype(np.float64)
+    return (e ** a * _range(ref, system) ** (1 - a)).astype(np.float32)
+
+
 def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, seed: int = 1,
-               scales=SCALES):
-    """``ref`` (a ``plan.Reference``) with its gains scaled by the c of ``scales`` whose closed
-    loops from the initial set (corners and ``starts`` random states) keep the largest worst-case
-    robustness of ``spec``, and a report: {"scale", "worst": {c: worst robustness}, "satisfied":
-    {c: share of the runs that satisfy}}."""
+               scales=SCALES, weighings=WEIGHINGS, lqr_q: float = 1.0, lqr_r: float = 0.1):
+    """``ref`` (a ``plan.Reference``) with the gains, of its own and of each TVLQR family of
+    ``weighings`` ((name, a): state weights ``lqr_q`` / ``weight_scales(a)``^2, inputs ``lqr_r`` /
+    limit^2), each scaled by the c of ``scales``, whose closed loops from the initial set (corners
+    and ``starts`` random states) keep the largest worst-case robustness of ``spec`` (ties: its
+    own gains first, then the order of ``weighings``, then the scale nearest 1), and a report:
+    {"scale", "gains" (the family: "planner" or a weighing's name), "starts", "worst": {label:
+    worst robustness}, "satisfied": {label: share of the runs that satisfy}}, labels "c" for its
+    own gains and "name c" for a weighing's."""
     names = tuple(system.state_names)
     idx = jnp.asarray([names.index(v) for v in spec.variables])
     X = jnp.asarray(ref.states, jnp.float32)
     U = jnp.asarray(ref.inputs, jnp.float32)
-    K = jnp.asarray(ref.gains, jnp.float32)
+    fam_names = ["planner"] + [w for w, _ in weighings]
+    ul = system.input_scale()
+    span = np.maximum(np.ptp(np.asarray(ref.states, np.float64), axis=0) / 2, 1e-3).astype(np.float32)
+    Qs = np.stack([lqr_q * np.diag(1.0 / weight_scales(spec, ref, system, a).astype(np.float64) ** 2)
+                   for _, a in weighings]) if weighings else np.zeros((0, system.n, system.n))
+    R = jnp.asarray(lqr_r * np.diag(1.0 / ul ** 2), jnp.float32)
     x0s = jnp.asarray(_initial_states(system, starts, seed))
     cs = jnp.asarray(scales, jnp.float32)
     dt, svars, f = float(system.dt), tuple(spec.variables), spec.formula
 
-    @jax.jit
-    def judge(cs, x0s):
-        def one(c, x0):
+    @partial(jax.jit, compiler_options=FAST_COMPILE)
+    def judge(K0, Qs, R, cs, x0s):
+        # One program: the families' TVLQRs (their Jacobians by central differences, as the
+        # planner's) and every closed loop.
+        Ks = K0[None]
+        if Qs.shape[0]:
+            Kw = jax.vmap(lambda Q: tvlqr(system.step, X, U, Q, R, FD_STEP * span, FD_STEP * ul))(Qs)
+            Ks = jnp.concatenate([Ks, Kw], 0)
+
+        def one(K, c, x0):
             xs, _ = closed_loop(system, X, U, c * K, x0, 1.0)
             r = monitor(f, xs[:, idx], dt, variables=svars, until=until)
             return jnp.where(jnp.isfinite(r), r, -jnp.inf)
-        return jax.vmap(lambda c: jax.vmap(lambda x0: one(c, x0))(x0s))(cs)
+        return Ks, jax.vmap(lambda K: jax.vmap(lambda c: jax.vmap(lambda x0: one(K, c, x0))(x0s))(cs))(Ks)
 
-    rho = np.asarray(judge(cs, x0s), np.float64)  # [len(scales), runs]
-    worst = rho.min(1)
+    Ks, rho = judge(jnp.asarray(ref.gains, jnp.float32), jnp.asarray(Qs, jnp.float32), R, cs, x0s)
+    Ks, rho = np.asarray(Ks, np.float32), np.asarray(rho, np.float64)  # rho [families, len(scales), runs]
+    worst = rho.min(-1)
     best = float(worst.max())
     near_one = sorted(range(len(scales)), key=lambda i: abs(np.log(scales[i])))
-    pick = next(i for i in near_one if worst[i] >= best - TIE)
+    fam, pick = next((j, i) for j in range(len(fam_names)) for i in near_one if worst[j, i] >= best - TIE)
     c = float(scales[pick])
-    report = {"scale": c, "starts": int(rho.shape[1]),
-              "worst": {f"{s:g}": float(w) for s, w in zip(scales, worst)},
-              "satisfied": {f"{s:g}": float(np.mean(r > 0)) for s, r in zip(scales, rho)}}
-    if c == 1.0:
+    label = lambda j, s: f"{s:g}" if j == 0 else f"{fam_names[j]} {s:g}"  # noqa: E731
+    every = [(j, i, s) for j in range(len(fam_names)) for i, s in enumerate(scales)]
+    report = {"scale": c, "gains": fam_names[fam], "starts": int(rho.shape[-1]),
+              "worst": {label(j, s): float(worst[j, i]) for j, i, s in every},
+              "satisfied": {label(j, s): float(np.mean(rho[j, i] > 0)) for j, i, s in every}}
+    if c == 1.0 and fam == 0:
         return ref, report
-    return ref._replace(gains=np.asarray(c * np.asarray(ref.gains), np.float32)), report
+    return ref._replace(gains=np.asarray(c * Ks[fam], np.float32)), report
 
 
 def retrack(ref, system, settings):

@@ -268,8 +268,9 @@ def _plan(a) -> int:
           f"tube {pl['time_tube_s']:.1f} s (total {dt_total:.1f} s)")
     if "tracker" in ref:
         tr = ref["tracker"]
-        print(f"tracker: TVLQR gains x {tr['scale']:g} (worst robustness from {tr['starts']} starts of the "
-              f"initial set: " + ", ".join(f"x {c}: {w:.3g}" for c, w in tr["worst"].items()) + ")")
+        print(f"tracker: TVLQR gains ({tr.get('gains', 'range')} weights) x {tr['scale']:g} (worst robustness from "
+              f"{tr['starts']} starts of the initial set: " + ", ".join(f"x {c}: {w:.3g}" for c, w in tr["worst"].items())
+              + ")")
     if a.plot:
         _figure(tube, spec, a.plot, "--plot")
         print(f"figure: {a.plot}")
