@@ -17,7 +17,7 @@ from stt_rl.plan.funnel import _initial_states
 from stt_rl.plan.lqr import closed_loop
 from stt_rl.plan.reference import Reference
 from stt_rl.plan.lqr import FD_STEP
-from stt_rl.plan.tracker import SCALES, WEIGHINGS, tolerance_scales, tune_gains, weight_scales
+from stt_rl.plan.tracker import SCALES, TIE, TIE_SHARE, WEIGHINGS, Judge, tolerance_scales, tune_gains, weight_scales
 from stt_rl.stl import robustness, spec_from_dict, spec_from_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +88,7 @@ def test_the_chosen_gains_have_the_largest_worst_case(setup):
             assert report["satisfied"][label.format(c)] == pytest.approx(np.mean(runs > 0))
     assert set(report["worst"]) == set(worst)
     chosen = f"{report['scale']:g}" if report["gains"] == "planner" else f"{report['gains']} {report['scale']:g}"
-    assert worst[chosen] >= max(worst.values()) - 3e-3
+    assert worst[chosen] >= max(worst.values()) - max(TIE, TIE_SHARE * ref.robustness) - 2e-3
     base = families[report["gains"]]
     np.testing.assert_allclose(tuned.gains, report["scale"] * base, rtol=2e-2, atol=2e-2 * np.abs(base).max())
     # Everything but the gains is the reference's own.
@@ -109,6 +109,16 @@ def test_tolerance_scales_read_the_atoms(setup):
     # The mixed weighing: the geometric mean of the tolerances and the range.
     np.testing.assert_allclose(weight_scales(region, ref, system, 0.5) ** 2,
                                tolerance_scales(region, ref, system) * np.maximum(span, 1e-3), rtol=1e-5)
+
+
+def test_a_judge_compiled_ahead_gives_the_same_choice(setup):
+    spec, ref, system = setup
+    judge = Judge(spec, system, ref.inputs.shape[0], starts=8, seed=3)
+    judge.compile()  # as on the planner's compile thread, before the reference exists
+    tuned, report = tune_gains(ref, spec, system, starts=8, seed=3, judge=judge)
+    again, report2 = tune_gains(ref, spec, system, starts=8, seed=3)
+    assert report == report2
+    np.testing.assert_array_equal(tuned.gains, again.gains)
 
 
 def test_one_scale_keeps_the_gains(setup):

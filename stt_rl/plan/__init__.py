@@ -38,7 +38,7 @@ from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import PlanSettings, Programs, Reference, plan_reference
 from .system import System, input_ratio, system_of
-from .tracker import retrack, tune_gains
+from .tracker import Judge, retrack, tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
            "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
@@ -169,7 +169,8 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         # The planner's iLQR compiles on a thread while the MILP solves (HiGHS lets go of the
         # GIL): what the warm start sets is its arguments (reference.Programs).
         programs = Programs(spec, system, settings, steps, until)
-        compiling = programs.start()
+        judge = Judge(spec, system, steps, until=until)  # the tracker's, compiled on the same thread
+        compiling = programs.start(after=(judge.compile,))
         coarse = _warm_start_milp(spec, shape, kw)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
@@ -178,6 +179,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         pending.append(compiling)  # joined once the tube is done (on an error it may still compile)
     else:
         t_milp = time.perf_counter()
+        judge = None
         tvars = tuple(variables) if variables is not None else tuple(spec.variables)
         ref = reference._replace(robustness=_robustness(spec, reference, until))
     t_plan = time.perf_counter()
@@ -192,7 +194,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
     # The tracker's gain scale: the one whose closed loops from the initial set keep the most
     # robustness in the worst case (module tracker); the tube is built around its runs.
     ref, system = retrack(ref, system, settings)  # the tracker's own model, where it has one
-    ref, tracking = tune_gains(ref, spec, system, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r)
+    ref, tracking = tune_gains(ref, spec, system, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r, judge=judge)
     t_track = time.perf_counter()
     try:
         tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,

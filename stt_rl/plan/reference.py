@@ -248,15 +248,17 @@ class Programs:
         self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
         self._lock = threading.Lock()
 
-    def start(self):
-        """Compile the iLQR on a thread (the MPPI compiles when first needed: the sampler is
-        not always needed, and compiled beside the MILP it slowed both). Returns the thread."""
+    def start(self, after=()):
+        """Compile the iLQR on a thread, then call each of ``after`` there (other programs to
+        compile ahead: the tracker's judge). The MPPI compiles when first needed: the sampler is
+        not always needed, and compiled beside the MILP it slowed both. Returns the thread."""
         def work():
-            try:
-                with on_host():
-                    self._compile("ilqr")
-            except Exception:  # noqa: BLE001 -- the planner's own call compiles it again and reports
-                pass
+            for job in (lambda: self._compile("ilqr"), *after):
+                try:
+                    with on_host():
+                        job()
+                except Exception:  # noqa: BLE001 -- the caller's own call compiles it again and reports
+                    pass
 
         t = threading.Thread(target=work, name="stt-rl-plan-compile", daemon=True)
         t.start()

@@ -10,7 +10,7 @@ limit, met the spec from 99.8% of 1000 starts (worst robustness -0.094) and, wit
 all of them (worst 0.131). So the gains are scaled by each c in ``SCALES``, the closed loop is
 run from the corners of the initial box and random states in it (the drift envelope's starts,
 ``funnel``), and the spec's robustness (the monitor's) is judged on every run: the scale with the
-largest worst case is kept (ties, within ``TIE``: the one nearest 1). The drift envelope, and so
+largest worst case is kept (ties, within ``TIE`` or ``TIE_SHARE``: the one nearest 1). The drift envelope, and so
 the tube, is then built around the chosen tracker's runs, and the training corrects that tracker
 (``aids.reference_feedback``).
 
@@ -30,7 +30,7 @@ another family. Ties go to the planner's gains, then to the order of ``WEIGHINGS
 """
 from __future__ import annotations
 
-from functools import partial
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -44,12 +44,19 @@ from .lqr import FD_STEP, closed_loop, tvlqr
 from .reference import FAST_COMPILE
 from .system import input_ratio
 
-__all__ = ["SCALES", "WEIGHINGS", "tune_gains", "tolerance_scales", "weight_scales", "retrack"]
+__all__ = ["SCALES", "WEIGHINGS", "Judge", "tune_gains", "tolerance_scales", "weight_scales", "retrack"]
 
 SCALES = (0.25, 0.5, 1.0, 2.0)
 """The gain scales tried (1: the TVLQR's own gains)."""
 TIE = 1e-3
-"""Worst-case robustness within this of the best counts as a tie (in the spec's units)."""
+"""Worst-case robustness within this of the best counts as a tie (in the spec's units), or within
+``TIE_SHARE`` of the reference's robustness where that is more."""
+TIE_SHARE = 0.05
+"""A tracker other than the planner's gains at the scale nearest 1 must gain more than this share
+of the reference's robustness in the worst case: a gain that small is not worth gains nearer the
+edge of their stability (the quick-start spec on the MJX robot: the tolerances' gains at 0.5 kept
+0.709 on the driven-unicycle model against the planner's 0.700, diverged at 1, and on MuJoCo
+itself lost a corner of the initial set at -7.6)."""
 
 
 WEIGHINGS = (("range", 0.0), ("mixed", 0.5), ("tolerance", 1.0))
@@ -91,8 +98,57 @@ def weight_scales(spec, ref, system, a: float) -> np.ndarray:
     return (e ** a * _range(ref, system) ** (1 - a)).astype(np.float32)
 
 
+class Judge:
+    """``tune_gains``' one program for (spec, system, T steps, until, starts, seed, scales,
+    weighings): the families' TVLQRs along the reference (their Jacobians by central differences,
+    as the planner's) and every closed loop from the initial set, judged by the monitor. The
+    reference is its argument, so it can compile before the reference is planned (``compile``,
+    on the planner's compile thread); otherwise it compiles when first called."""
+
+    def __init__(self, spec, system, T: int, *, until: str = "paper", starts: int = 64, seed: int = 1,
+                 scales=SCALES, weighings=WEIGHINGS):
+        names = tuple(system.state_names)
+        idx = np.asarray([names.index(v) for v in spec.variables])
+        dt, svars, f = float(system.dt), tuple(spec.variables), spec.formula
+        self.system, self.scales, self.weighings = system, tuple(scales), tuple(weighings)
+        self.x0s = np.asarray(_initial_states(system, starts, seed), np.float32)
+        n, m, W = system.n, system.m, len(self.weighings)
+
+        def judge(X, U, K0, Qs, R, hx, hu, cs, x0s):
+            Ks = K0[None]
+            if W:
+                Kw = jax.vmap(lambda Q: tvlqr(system.step, X, U, Q, R, hx, hu))(Qs)
+                Ks = jnp.concatenate([Ks, Kw], 0)
+
+            def one(K, c, x0):
+                xs, _ = closed_loop(system, X, U, c * K, x0, 1.0)
+                r = monitor(f, xs[:, idx], dt, variables=svars, until=until)
+                return jnp.where(jnp.isfinite(r), r, -jnp.inf)
+            return Ks, jax.vmap(lambda K: jax.vmap(lambda c: jax.vmap(lambda x0: one(K, c, x0))(x0s))(cs))(Ks)
+
+        f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
+        T = self.steps = int(T)
+        self._fn = jax.jit(judge, compiler_options=FAST_COMPILE)
+        self._shapes = (f32(T + 1, n), f32(T, m), f32(T, m, n), f32(W, n, n), f32(m, m), f32(n), f32(m),
+                        f32(len(self.scales)), f32(*self.x0s.shape))
+        self._compiled = None
+        self._lock = threading.Lock()
+
+    def compile(self):
+        """Compile the program now (once; another caller waits for it)."""
+        with self._lock:
+            if self._compiled is None:
+                self._compiled = self._fn.lower(*self._shapes).compile()
+        return self._compiled
+
+    def __call__(self, X, U, K0, Qs, R, hx, hu):
+        f = lambda a: np.asarray(a, np.float32)  # noqa: E731
+        return self.compile()(f(X), f(U), f(K0), f(Qs), f(R), f(hx), f(hu), f(self.scales), self.x0s)
+
+
 def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, seed: int = 1,
-               scales=SCALES, weighings=WEIGHINGS, lqr_q: float = 1.0, lqr_r: float = 0.1):
+               scales=SCALES, weighings=WEIGHINGS, lqr_q: float = 1.0, lqr_r: float = 0.1,
+               judge: Judge | None = None):
     """``ref`` (a ``plan.Reference``) with the gains, of its own and of each TVLQR family of
     ``weighings`` ((name, a): state weights ``lqr_q`` / ``weight_scales(a)``^2, inputs ``lqr_r`` /
     limit^2), each scaled by the c of ``scales``, whose closed loops from the initial set (corners
@@ -100,42 +156,25 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     own gains first, then the order of ``weighings``, then the scale nearest 1), and a report:
     {"scale", "gains" (the family: "planner" or a weighing's name), "starts", "worst": {label:
     worst robustness}, "satisfied": {label: share of the runs that satisfy}}, labels "c" for its
-    own gains and "name c" for a weighing's."""
-    names = tuple(system.state_names)
-    idx = jnp.asarray([names.index(v) for v in spec.variables])
-    X = jnp.asarray(ref.states, jnp.float32)
-    U = jnp.asarray(ref.inputs, jnp.float32)
+    own gains and "name c" for a weighing's. ``judge``: the program for these settings, perhaps
+    compiled already (``Judge``); made here when None or for another system."""
+    T = np.asarray(ref.inputs).shape[0]
+    if judge is None or judge.system is not system or judge.steps != T:
+        judge = Judge(spec, system, T, until=until, starts=starts, seed=seed, scales=scales, weighings=weighings)
+    scales, weighings = judge.scales, judge.weighings
     fam_names = ["planner"] + [w for w, _ in weighings]
     ul = system.input_scale()
     span = np.maximum(np.ptp(np.asarray(ref.states, np.float64), axis=0) / 2, 1e-3).astype(np.float32)
     Qs = np.stack([lqr_q * np.diag(1.0 / weight_scales(spec, ref, system, a).astype(np.float64) ** 2)
                    for _, a in weighings]) if weighings else np.zeros((0, system.n, system.n))
-    R = jnp.asarray(lqr_r * np.diag(1.0 / ul ** 2), jnp.float32)
-    x0s = jnp.asarray(_initial_states(system, starts, seed))
-    cs = jnp.asarray(scales, jnp.float32)
-    dt, svars, f = float(system.dt), tuple(spec.variables), spec.formula
-
-    @partial(jax.jit, compiler_options=FAST_COMPILE)
-    def judge(K0, Qs, R, cs, x0s):
-        # One program: the families' TVLQRs (their Jacobians by central differences, as the
-        # planner's) and every closed loop.
-        Ks = K0[None]
-        if Qs.shape[0]:
-            Kw = jax.vmap(lambda Q: tvlqr(system.step, X, U, Q, R, FD_STEP * span, FD_STEP * ul))(Qs)
-            Ks = jnp.concatenate([Ks, Kw], 0)
-
-        def one(K, c, x0):
-            xs, _ = closed_loop(system, X, U, c * K, x0, 1.0)
-            r = monitor(f, xs[:, idx], dt, variables=svars, until=until)
-            return jnp.where(jnp.isfinite(r), r, -jnp.inf)
-        return Ks, jax.vmap(lambda K: jax.vmap(lambda c: jax.vmap(lambda x0: one(K, c, x0))(x0s))(cs))(Ks)
-
-    Ks, rho = judge(jnp.asarray(ref.gains, jnp.float32), jnp.asarray(Qs, jnp.float32), R, cs, x0s)
+    R = lqr_r * np.diag(1.0 / ul.astype(np.float64) ** 2)
+    Ks, rho = judge(ref.states, ref.inputs, ref.gains, Qs, R, FD_STEP * span, FD_STEP * ul)
     Ks, rho = np.asarray(Ks, np.float32), np.asarray(rho, np.float64)  # rho [families, len(scales), runs]
     worst = rho.min(-1)
     best = float(worst.max())
     near_one = sorted(range(len(scales)), key=lambda i: abs(np.log(scales[i])))
-    fam, pick = next((j, i) for j in range(len(fam_names)) for i in near_one if worst[j, i] >= best - TIE)
+    tie = max(TIE, TIE_SHARE * abs(float(ref.robustness)))
+    fam, pick = next((j, i) for j in range(len(fam_names)) for i in near_one if worst[j, i] >= best - tie)
     c = float(scales[pick])
     label = lambda j, s: f"{s:g}" if j == 0 else f"{fam_names[j]} {s:g}"  # noqa: E731
     every = [(j, i, s) for j in range(len(fam_names)) for i, s in enumerate(scales)]
