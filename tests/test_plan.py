@@ -163,3 +163,50 @@ def test_banded_least_squares_is_lstsq(segments, per_span, seed):
     y = np.random.default_rng(seed).normal(size=(len(t), 2))
     want = np.linalg.lstsq(basis.design(t), y, rcond=None)[0]
     assert np.allclose(_LeastSquares(basis, t).fit(y), want, atol=1e-9)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(4, 40), st.integers(0, 2 ** 31 - 1), st.floats(0.1, 5.0))
+def test_spline_above_a_target_lifts_only_near_its_shortfalls(segments, seed, jump):
+    """funnel._Above: on the fine grid the curve is on or above the (interpolated) target, and a
+    jump at t = 0 (the funnel of a wide initial set) lifts the curve only within the support of
+    the basis functions that see a shortfall, not everywhere (the reference: the least-squares
+    fit itself, lifted locally, checked point by point)."""
+    from stt_rl.plan.funnel import _Above, _LeastSquares
+    from stt_rl.tubes.basis import Basis
+    basis = Basis("bspline", 3, segments, 2.0)
+    t = np.linspace(0.0, 2.0, segments + 1)
+    rng = np.random.default_rng(seed)
+    target = np.abs(rng.normal(size=(len(t), 2))) * 0.1
+    target[0] += jump
+    above = _Above(basis, t)
+    c = above(target)
+    tf = np.linspace(0.0, 2.0, 10 * segments + 1)
+    B = basis.design(tf)
+    want = np.stack([np.interp(tf, t, target[:, j]) for j in range(2)], -1)
+    assert np.all(B @ c >= want - 1e-9)
+    # Lifted locally: each coefficient by at most the largest shortfall inside its support.
+    base = _LeastSquares(basis, t).fit(target)
+    short = np.maximum(want - B @ base, 0.0)
+    for j in range(c.shape[0]):
+        inside = B[:, j] > 0
+        bound = short[inside].max(0) if inside.any() else 0.0
+        assert np.all(c[j] - base[j] <= bound + 2e-6)
+
+
+def test_tube_ranges_reach_the_thresholds_of_atoms_of_several_variables():
+    """tubes.settings.variable_ranges: w1 + w2 >= 1 from an initial set near 0 must let each of
+    w1, w2 reach 1 (with the other at 0); unranged, the MILP held both at the initial set and
+    called the spec infeasible."""
+    from stt_rl.tubes.settings import variable_ranges
+    f = stl.parse("F[2,8] (w1 + w2 >= 1) & G[0,8] abs(w1 - 2 * w3 + 0.5) <= 3")
+    init = {"w1": (-0.1, 0.1), "w2": (-0.1, 0.1), "w3": (-0.1, 0.1)}
+    r = variable_ranges(f, ("w1", "w2", "w3"), init, None)
+    for v in ("w1", "w2"):
+        assert r[v][0] <= -0.1 and r[v][1] >= 1.0
+    # |w1 - 2 w3 + 0.5| <= 3: w1 reaches 2.5 and -3.5 with w3 = 0, w3 reaches 1.75 and -1.25 with w1 = 0
+    assert r["w1"][0] <= -3.5 and r["w1"][1] >= 2.5
+    assert r["w3"][0] <= -1.25 and r["w3"][1] >= 1.75
+    tube = tubes.synthesize(stl.Spec(("w1", "w2", "w3"), 10.0, stl.parse("F[2,8] (w1 + w2 >= 1)"), initial=init),
+                            dt=0.1)
+    assert tube.margin > 0

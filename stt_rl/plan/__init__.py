@@ -170,13 +170,14 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         # GIL): what the warm start sets is its arguments (reference.Programs).
         programs = Programs(spec, system, settings, steps, until)
         judge = Judge(spec, system, steps, until=until)  # the tracker's, compiled on the same thread
-        compiling = programs.start(after=(judge.compile,))
+        # Joined once the tube is done or failed: a compile still running when the process
+        # exits after an error (the MILP's) aborts it.
+        pending.append(programs.start(after=(judge.compile,)))
         coarse = _warm_start_milp(spec, shape, kw)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
         guess = warm_start(spec, system, coarse, steps)
         ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until, programs=programs)
-        pending.append(compiling)  # joined once the tube is done (on an error it may still compile)
     else:
         t_milp = time.perf_counter()
         judge = None

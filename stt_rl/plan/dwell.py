@@ -92,7 +92,10 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     try:
         tube = plan_for(strong)
     except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
-        why = f"best robustness {e.best:.4g}" if isinstance(e, PlanInfeasibleError) else str(e).splitlines()[0]
+        # The error's first line, and its first culprit where it lists them ("...:" then "  - ...").
+        lines = str(e).splitlines()
+        why = (f"best robustness {e.best:.4g}" if isinstance(e, PlanInfeasibleError)
+               else lines[0] + (" " + lines[1].strip()[2:] if lines[0].endswith(":") and len(lines) > 1 else ""))
         head = (f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
                 f"{slack:g} of its window ({why})")
         best = getattr(e, "reference", None)

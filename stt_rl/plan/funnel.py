@@ -97,20 +97,30 @@ class _LeastSquares:
 
 class _Above:
     """Coefficients of a spline that lies on or above a target [len(t), d] (linearly
-    interpolated between the times t) on a grid 10x finer than t: a least-squares fit lifted by
-    its worst shortfall there (a B-spline's basis is non-negative and sums to 1, so adding c to
-    every coefficient adds c to the curve). The fits and the fine grid's rows are made once."""
+    interpolated between the times t) on a grid 10x finer than t: a least-squares fit, each
+    coefficient lifted by the largest shortfall within its basis function's support (a
+    B-spline's basis is non-negative and sums to 1, so lifting every coefficient active at a
+    point by at least the shortfall there lifts the curve there by at least as much). Local: a
+    target that jumps (the funnel from a wide initial set at t = 0) lifts the curve near the
+    jump only, where one lift of every coefficient by the worst shortfall widened the whole tube
+    (the held-out cp_wide_start_upright: no certified tube). The fits and the fine grid's rows
+    are made once."""
 
     def __init__(self, basis: Basis, t: np.ndarray):
         self.t, self.ls = t, _LeastSquares(basis, t)
         self.tf = np.linspace(t[0], t[-1], 10 * (len(t) - 1) + 1)
         self.fine = sparse.csr_matrix(basis.design(self.tf))
+        support = sparse.csr_matrix(self.fine.T > 0)  # [coefficients, fine points]
+        self.rows, self.starts = support.indices, support.indptr[:-1]
+        self.empty = np.diff(support.indptr) == 0
 
     def __call__(self, target: np.ndarray) -> np.ndarray:
         c = self.ls.fit(target)
         want = np.stack([np.interp(self.tf, self.t, target[:, j]) for j in range(target.shape[1])], -1)
-        gap = np.max(want - self.fine @ c, axis=0)
-        return c + np.maximum(gap, 0.0) + 1e-6
+        short = np.maximum(want - self.fine @ c, 0.0)  # [fine points, d]
+        lift = np.maximum.reduceat(short[self.rows], np.minimum(self.starts, len(self.rows) - 1), axis=0)
+        lift[self.empty] = 0.0
+        return c + lift + 1e-6
 
 
 def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper",

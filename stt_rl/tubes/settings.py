@@ -19,6 +19,7 @@ Automatic choices, each from what the formula reads (never from regions it does 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import numbers
 from dataclasses import dataclass
@@ -354,7 +355,9 @@ def initial_box(spec, tvars) -> dict[str, tuple[float, float]]:
 
 def variable_ranges(f, tvars, init, bounds) -> dict[str, tuple[float, float]]:
     """Ranges of the tube's functions: ``bounds`` where given, else the box of the regions the
-    formula names, its one-variable atoms' thresholds and the initial set, padded by 10%."""
+    formula names, its atoms' thresholds (an atom of several variables: each variable's value
+    that meets it with the others at 0 or at the ends of their ranges from the rest) and the
+    initial set, padded by 10%."""
     if bounds:
         extra = sorted(set(bounds) - set(tvars))
         if extra:
@@ -376,13 +379,30 @@ def variable_ranges(f, tvars, init, bounds) -> dict[str, tuple[float, float]]:
                 put(v, c - r.radius), put(v, c + r.radius)
     for v, (a, b) in init.items():
         put(v, a), put(v, b)
-    for node in fm.subformulas(f):
-        if isinstance(node, fm.Linear) and len(node.terms) == 1:
-            (v, c), = node.terms
-            put(v, node.bound / c)
-        elif isinstance(node, fm.Abs) and len(node.terms) == 1:
-            (v, c), = node.terms
-            put(v, (node.bound - node.offset) / c), put(v, (-node.bound - node.offset) / c)
+    # An atom's thresholds for the expression sum_i c_i v_i: bound for a Linear one, -bound -
+    # offset and bound - offset for an Abs one.
+    atoms = [(node.terms, (node.bound,)) for node in fm.subformulas(f) if isinstance(node, fm.Linear)]
+    atoms += [(node.terms, (node.bound - node.offset, -node.bound - node.offset))
+              for node in fm.subformulas(f) if isinstance(node, fm.Abs)]
+    for terms, levels in atoms:
+        if len(terms) == 1:
+            (v, c), = terms
+            for b in levels:
+                put(v, b / c)
+    # Several variables (w1 + w2 >= 1): each must reach the threshold with the others at 0 or
+    # at either end of their ranges so far; unranged, the first variable's range held the MILP
+    # at the initial set and the atom infeasible.
+    first = {v: (lo[v], hi[v]) for v in tvars}
+    for terms, levels in atoms:
+        if len(terms) < 2:
+            continue
+        for v, c in terms:
+            others = [(u, a) for u, a in terms if u != v]
+            for b in levels:
+                put(v, b / c)
+                for ends in itertools.product(*[[x for x in first.get(u, (0.0, 0.0)) if math.isfinite(x)] or [0.0]
+                                                 for u, _ in others]):
+                    put(v, (b - sum(a * x for (_, a), x in zip(others, ends))) / c)
     out = {}
     for v in tvars:
         if bounds and v in bounds:
