@@ -285,10 +285,7 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
                           abstract.actor_params, trainer.state_shardings.actor_params)
     eval_ready = compile_pool.submit(
         evaluate.lower(params, jax.eval_shape(_eval_key, cfg.run.seed, 0)).compile)
-    # Where the tracker is judged first, init is traced in the pool too, under the judgement's
-    # compilations (its tracing is not on the way to the time to 100%).
-    init_ready = (None if resume else compile_pool.submit(lambda: trainer.init.lower(key).compile()) if judge_start
-                  else compile_pool.submit(trainer.init.lower(key).compile))
+    init_ready = None if resume else compile_pool.submit(trainer.init.lower(key).compile)
     clock.mark("build")
     wall_offset = 0.0
     state = None
