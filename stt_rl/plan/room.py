@@ -25,7 +25,6 @@ tube that ``tubes.verify`` still certifies with the target margin; else the tube
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
 import jax.numpy as jnp
 
 from stt_rl.stl import robustness_trace
@@ -33,7 +32,7 @@ from stt_rl.stl.formula import Not, is_atom, nnf
 from stt_rl.tubes.tube import Tube
 from stt_rl.tubes.verify import verify
 
-from .funnel import _LeastSquares  # the banded least-squares fit, shared with tube_around
+from .funnel import _Above  # the least-squares fit lifted locally above a target, shared with tube_around
 
 __all__ = ["literals", "room_profile", "widen"]
 
@@ -102,22 +101,6 @@ def room_profile(spec, states: np.ndarray, state_names, variables, dt: float, *,
     return room
 
 
-def _lift_local(design, fine: np.ndarray, t: np.ndarray, target: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    """``coef`` [n, d] raised so that the spline is >= ``target`` [len(t), d] (linearly
-    interpolated) on the grid ``fine`` (``design``: the basis there, csc): each coefficient by the
-    largest shortfall over its basis function's support. A B-spline's basis is non-negative and
-    sums to 1, so at any time the curve rises by at least the smallest raise of the functions
-    alive there, each of which covers that time's shortfall; a raise stays local."""
-    want = np.stack([np.interp(fine, t, target[:, j]) for j in range(target.shape[1])], -1)
-    gap = np.maximum(want - design @ coef, 0.0)
-    raise_ = np.zeros_like(coef)
-    for j in range(coef.shape[0]):
-        rows = design.indices[design.indptr[j]:design.indptr[j + 1]]
-        if rows.size:
-            raise_[j] = gap[rows].max(axis=0)
-    return coef + raise_ + 1e-6
-
-
 def widen(tube: Tube, spec, states: np.ndarray, state_names, *, dt: float, target: float,
           until: str = "paper", smooth_s: float = 0.3, tries: int = 3, share: float = 0.9) -> Tube:
     """``tube`` let out to the spec's room around the reference ``states`` [T+1, n] (module
@@ -142,16 +125,14 @@ def widen(tube: Tube, spec, states: np.ndarray, state_names, *, dt: float, targe
     room = np.stack([np.interp(tf, t, room[:, j]) for j in range(room.shape[1])], -1)
     if not np.any(room > w0 * 1.05):
         return tube
-    ls = _LeastSquares(tube.basis, tf)
-    fine = np.linspace(0.0, t[-1], 10 * (len(t) - 1) + 1)
-    design = sparse.csc_matrix(tube.basis.design(fine))
+    above = _Above(tube.basis, tf)
     w0_coef = 0.5 * (hi_c - lo_c) if tube.shape == "rect" else hi_c[:, None]
     lam = 1.0
     for _ in range(tries):
         # w = w0 + delta, delta >= 0: the tube's own width coefficients plus a fit of the extra
         # room, lifted locally so that the spline is >= delta everywhere.
         delta = np.maximum(lam * room - w0, 0.0)
-        d_coef = _lift_local(design, fine, tf, delta, ls.fit(delta))
+        d_coef = above(delta)
         w_coef = w0_coef + d_coef
         coefs = (centre_coef - w_coef, centre_coef + w_coef) if tube.shape == "rect" else (centre_coef, w_coef[:, 0])
         wide = Tube.from_numpy(tube.shape, tube.variables, tube.basis, coefs, float("nan"), tube.meta)
