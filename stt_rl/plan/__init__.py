@@ -11,8 +11,9 @@ no swing-up fits). Here, when the system is known:
 2. ``plan_reference`` finds (x*(t), u*(t)) under the env's own step with every input inside
    ``input_fraction`` of the input set, satisfying the spec with a margin (receding-horizon
    MPPI, then iLQR on the smooth robustness; modules mpc, ilqr, smooth);
-3. ``tune_gains`` scales the reference's TVLQR tracker by the factor whose closed loops from
-   the initial set keep the most robustness in the worst case (module tracker);
+3. ``tune_gains`` picks the reference's tracker among four TVLQR families (the planner's and
+   three weighted by the reference's range and the spec's tolerances), each scaled, by the
+   worst-case robustness of its closed loops from the initial set (module tracker);
 4. ``tube_around`` builds the widest tube around x*(t) that ``tubes.verify`` certifies
    (module funnel).
 
@@ -192,8 +193,9 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
             f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
             f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
             f"of the limit). Not met:\n{lines}", culprits, ref.robustness, reference=ref, variables=tvars)
-    # The tracker's gain scale: the one whose closed loops from the initial set keep the most
-    # robustness in the worst case (module tracker); the tube is built around its runs.
+    # The tracker's gains: of four TVLQR families, each scaled, the one whose closed loops from
+    # the initial set keep the most robustness in the worst case (module tracker); the tube is
+    # built around its runs.
     ref, system = retrack(ref, system, settings)  # the tracker's own model, where it has one
     ref, tracking = tune_gains(ref, spec, system, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r, judge=judge)
     t_track = time.perf_counter()

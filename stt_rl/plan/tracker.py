@@ -1,5 +1,5 @@
-"""The reference's tracker, u = sat(u*(t) - c K(t) (x - x*(t))): the gain scale c chosen by the
-worst closed loop from the initial set.
+"""The reference's tracker, u = sat(u*(t) - c K(t) (x - x*(t))): the gains K (of four TVLQR
+families) and their scale c chosen by the worst closed loop from the initial set.
 
     ref, report = tune_gains(ref, spec, system, until="paper")
 

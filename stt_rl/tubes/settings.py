@@ -381,9 +381,12 @@ def variable_ranges(f, tvars, init, bounds) -> dict[str, tuple[float, float]]:
         put(v, a), put(v, b)
     # An atom's thresholds for the expression sum_i c_i v_i: bound for a Linear one, -bound -
     # offset and bound - offset for an Abs one.
-    atoms = [(node.terms, (node.bound,)) for node in fm.subformulas(f) if isinstance(node, fm.Linear)]
-    atoms += [(node.terms, (node.bound - node.offset, -node.bound - node.offset))
-              for node in fm.subformulas(f) if isinstance(node, fm.Abs)]
+    atoms = []
+    for node in fm.subformulas(f):
+        if isinstance(node, fm.Linear):
+            atoms.append((node.terms, (node.bound,)))
+        elif isinstance(node, fm.Abs):
+            atoms.append((node.terms, (node.bound - node.offset, -node.bound - node.offset)))
     for terms, levels in atoms:
         if len(terms) == 1:
             (v, c), = terms
