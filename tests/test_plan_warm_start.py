@@ -72,3 +72,29 @@ def test_a_node_limit_is_named_in_the_timeout_error():
     capped = str(timeout_error(model(SynthesisSettings(node_limit=1500)), 30.0))
     assert "time_limit=30 s or node_limit=1500 without finding a tube" in capped
     assert "node_limit" not in str(timeout_error(model(SynthesisSettings()), 30.0))
+
+
+OSCILLATE = """[spec]
+variables = ["w1", "w2", "w3"]
+horizon = 13.0
+formula = "G[0,10] F[0,3] (w1 >= 0.5) & G[0,10] F[0,3] (w1 <= -0.5)"
+initial = { w1 = [-0.1, 0.1], w2 = [-0.1, 0.1], w3 = [-0.1, 0.1] }
+"""
+
+
+def test_no_tube_with_the_automatic_knots_then_finer_knots_and_wider_ranges():
+    """A spec that swings w1 both ways in every 3 s window has no MILP tube with the automatic
+    1 s knots inside its thresholds' ranges (the real MILP, not a stub), and one with
+    FINER_KNOTS times the knots and ranges padded by half their width; settings the caller gave
+    are kept, and the first MILP's error stands."""
+    from stt_rl.stl import spec_from_toml
+    from stt_rl.tubes import synthesize
+    from stt_rl.tubes.errors import TubeInfeasibleError
+    from stt_rl.tubes.settings import auto_segments
+    spec = spec_from_toml(OSCILLATE)
+    with pytest.raises(TubeInfeasibleError):
+        synthesize(spec, shape="rect", dt=0.1, verify=False)
+    tube = plan._warm_start_milp(spec, "rect", {"dt": 0.1})
+    assert tube.basis.segments == plan.FINER_KNOTS * auto_segments(spec.formula, 13.0, 0.1)
+    with pytest.raises(TubeInfeasibleError):
+        plan._warm_start_milp(spec, "rect", {"dt": 0.1, "segments": 13})

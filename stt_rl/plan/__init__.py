@@ -29,7 +29,8 @@ import time
 import numpy as np
 
 from stt_rl.stl.formula import And, Always, Eventually, Or, Release, Until, nnf, subformulas
-from stt_rl.tubes.errors import TubeTimeoutError
+from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
+from stt_rl.tubes.settings import MAX_SEGMENTS, auto_segments, initial_box, tube_variables, variable_ranges
 from stt_rl.tubes.synthesize import synthesize
 from stt_rl.xla import on_host
 
@@ -54,15 +55,55 @@ proof at 3194). A node limit, not a time limit: the same warm start on every mac
 solution by then, the MILP runs to its own limits."""
 
 
+FINER_KNOTS = 4
+"""The warm start's second MILP, where the first finds no tube: this many times the knot spans
+(each at least two env steps) and ranges padded by half their width on each side."""
+
+
 def _warm_start_milp(spec, shape: str, kw: dict):
     """The MILP tube (uncertified) whose centre is the warm start: its best solution after
-    ``WARM_START_NODES`` nodes, where it has one by then (module constant)."""
+    ``WARM_START_NODES`` nodes, where it has one by then (module constant). Where it finds none
+    with the automatic knots and ranges, once more with finer knots and wider ranges
+    (``FINER_KNOTS``): the MILP's tube holds each literal over whole hull cells, so a spec that
+    swings a variable both ways within a short window (G[0,10] F[0,3] w1 >= 0.5 and the same
+    for w1 <= -0.5) has no tube with 1 s knots held inside its thresholds, and one with 0.25 s
+    knots and room to overshoot. The error is the first MILP's."""
+    try:
+        return _milp(spec, shape, kw)
+    except TubeInfeasibleError as first:
+        finer = _finer_settings(spec, kw)
+        if finer is None:
+            raise
+        try:
+            return _milp(spec, shape, finer)
+        except (TubeInfeasibleError, TubeTimeoutError):
+            raise first from None
+
+
+def _milp(spec, shape: str, kw: dict):
     if not kw.get("node_limit"):
         try:
             return synthesize(spec, shape=shape, verify=False, **{**kw, "node_limit": WARM_START_NODES})
         except TubeTimeoutError:
             pass
     return synthesize(spec, shape=shape, verify=False, **kw)
+
+
+def _finer_settings(spec, kw: dict) -> dict | None:
+    """``kw`` with ``FINER_KNOTS`` times the automatic knot spans and the automatic ranges padded
+    by half their width, or None where the caller set either (its settings are kept)."""
+    if kw.get("segments") or kw.get("bounds") or kw.get("basis", "bspline") != "bspline":
+        return None
+    f = spec.formula
+    tvars = tube_variables(spec, f, kw.get("variables"))
+    dt, T = float(kw["dt"]), float(spec.horizon)
+    K = auto_segments(f, T, dt)
+    finer = min(FINER_KNOTS * K, max(K, int(T / (2 * dt))), MAX_SEGMENTS)
+    if finer <= K:
+        return None
+    ranges = variable_ranges(f, tvars, initial_box(spec, tvars), None)
+    bounds = {v: [lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo)] for v, (lo, hi) in ranges.items()}
+    return {**kw, "segments": finer, "bounds": bounds}
 
 
 def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:

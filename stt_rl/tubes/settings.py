@@ -5,7 +5,8 @@ is built.
 Automatic choices, each from what the formula reads (never from regions it does not name):
 
 - variables: the spec variables the formula reads, in the spec's order;
-- ranges (``bounds``): the box of the formula's regions, its one-variable atoms' thresholds and
+- ranges (``bounds``): the box of the formula's regions, its atoms' thresholds (each variable of
+  an atom of several: the value that meets it with the others at 0 or at their ends) and
   the initial set, padded by 10% of its width on each side;
 - eta (minimum width per variable, or radius): 0.02 / 1.5 of each range (rect) or of the
   smallest (ball);
