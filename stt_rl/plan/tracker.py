@@ -77,9 +77,15 @@ def _coefficients(spec, names) -> np.ndarray:
     return coef
 
 
+def _half_range(states) -> np.ndarray:
+    """Half the range of each state component along ``states`` [T+1, n], at least 1e-3: the
+    central-difference steps' and the retracked TVLQR's scales."""
+    return np.maximum(np.ptp(np.asarray(states, np.float64), axis=0) / 2, 1e-3)
+
+
 def _range(ref, system) -> np.ndarray:
-    span = np.maximum(np.ptp(np.asarray(ref.states, np.float64), axis=0) / 2, system.init_hi - system.init_lo)
-    return np.maximum(span, 1e-3)
+    """The reference's half range, at least the initial set's width (float64)."""
+    return np.maximum(_half_range(ref.states), system.init_hi - system.init_lo)
 
 
 def tolerance_scales(spec, ref, system) -> np.ndarray:
@@ -164,7 +170,7 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     scales, weighings = judge.scales, judge.weighings
     fam_names = ["planner"] + [w for w, _ in weighings]
     ul = system.input_scale()
-    span = np.maximum(np.ptp(np.asarray(ref.states, np.float64), axis=0) / 2, 1e-3).astype(np.float32)
+    span = _half_range(ref.states).astype(np.float32)
     Qs = np.stack([lqr_q * np.diag(1.0 / weight_scales(spec, ref, system, a).astype(np.float64) ** 2)
                    for _, a in weighings]) if weighings else np.zeros((0, system.n, system.n))
     R = lqr_r * np.diag(1.0 / ul.astype(np.float64) ** 2)
@@ -197,7 +203,7 @@ def retrack(ref, system, settings):
     tracking = system._replace(step=system.track_step, track_step=None, track_inputs=None)
     X = np.asarray(ref.states, np.float32)
     U = np.asarray(system.saturate(jnp.asarray(system.track_inputs(X, np.asarray(ref.inputs, np.float32)))))
-    s = np.maximum(np.ptp(X, axis=0) / 2, 1e-3).astype(np.float32)
+    s = _half_range(X).astype(np.float32)
     ul = system.input_scale()
     K = tvlqr(tracking.step, jnp.asarray(X), jnp.asarray(U), settings.lqr_q * np.diag(1.0 / s ** 2),
               settings.lqr_r * np.diag(1.0 / ul ** 2), FD_STEP * s, FD_STEP * ul)
