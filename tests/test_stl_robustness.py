@@ -277,3 +277,27 @@ def test_float64_when_enabled_locally():
         r = robustness(f, jnp.asarray(X, jnp.float64), 0.1, variables=NAMES, jit=False)
         assert r.dtype == jnp.float64
         assert float(r) == pytest.approx(10 - X[:11, 0].max(), abs=1e-12)
+
+
+@given(f=formulas, dt=ST_DT, extra=st.integers(0, 3), seed=st.integers(0, 2**31 - 1),
+       until=st.sampled_from(["paper", "standard"]))
+def test_planner_evaluator_at_temperature_zero_is_the_monitor(f, dt, extra, seed, until):
+    """The planner's evaluator (``plan.smooth``) shares the monitor's operand windows (each operand
+    read only from its operator's a on): at temperature 0 it is the monitor, and with a small one
+    it is within the soft reductions' bound."""
+    from stt_rl.plan.smooth import soft_robustness
+
+    T = samples_needed(f, dt) + extra
+    X = _signal(seed, T).astype(np.float32)
+    ref = ref_trace(f, X, dt, until)[0]
+    hard = float(soft_robustness(f, X, dt, NAMES, 0.0, until))
+    np.testing.assert_allclose(hard, ref, rtol=1e-5, atol=1e-5)
+    if np.isfinite(ref):
+        # each soft min/max is within tau log(terms) of the hard one (an until nests two), and the
+        # operators are 1-Lipschitz, so the errors add up over the tree's nodes
+        soft = float(soft_robustness(f, X, dt, NAMES, 1e-3, until))
+        assert abs(soft - ref) <= 1e-3 * 2 * _nodes(f) * np.log(T + 3) + 1e-4
+
+
+def _nodes(f):
+    return 1 + sum(_nodes(c) for c in f.children)

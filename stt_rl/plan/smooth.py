@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from stt_rl.stl.formula import Always, And, Eventually, Implies, Not, Or, Release, Until, is_atom
-from stt_rl.stl.robustness import _Eval, interval_samples
+from stt_rl.stl.robustness import _Eval, samples_needed
 
 __all__ = ["soft_robustness", "softmin", "softmax"]
 
@@ -151,35 +151,36 @@ class _SoftEval(_Eval):
     def hard(self) -> bool:
         return isinstance(self.tau, (int, float)) and self.tau == 0
 
-    def _eval(self, f, L: int):
+    def _eval(self, f, L: int, start: int):
         tau = self.tau
         if isinstance(f, And):
-            return self._fold(softmin, [self(a, L) for a in f.args])
+            return self._fold(softmin, [self(a, L, start) for a in f.args])
         if isinstance(f, Or):
-            return self._fold(softmax, [self(a, L) for a in f.args])
+            return self._fold(softmax, [self(a, L, start) for a in f.args])
         if isinstance(f, Implies):
-            return softmax(-self(f.lhs, L), self(f.rhs, L), tau)
+            return softmax(-self(f.lhs, L, start), self(f.rhs, L, start), tau)
         if isinstance(f, (Always, Eventually)):
-            ka, kb, Lc = self._child_len(f, L)
-            r = self(f.arg, Lc)
+            ka, kb, cs, Lc = self._child(f, L, start)
+            r = self(f.arg, Lc, cs)
             if not self.hard:
                 return _soft_window(r, ka, kb, L, tau, -1.0 if isinstance(f, Always) else 1.0)
             if isinstance(f, Always):
                 return _window(r, ka, kb, L, jnp.minimum, jnp.inf)
             return _window(r, ka, kb, L, jnp.maximum, -jnp.inf)
         if isinstance(f, (Until, Release)):
-            ka, kb, Lc = self._child_len(f, L)
-            r1, r2 = self(f.lhs, Lc), self(f.rhs, Lc)
+            ka, kb, cs, Lc = self._child(f, L, start, lead=self.until != "paper")
+            r1, r2 = self(f.lhs, Lc, cs), self(f.rhs, Lc, cs)
             if isinstance(f, Release):
                 return -self._until(-r1, -r2, ka, kb, L)
             return self._until(r1, r2, ka, kb, L)
-        r = super()._eval(f, L)
+        r = super()._eval(f, L, start)
         if self.known is not None and (is_atom(f) or isinstance(f, Not)):
             # An optimistic future: every literal after sample `known` is satisfied by `big`
             # (and before `since`: an optimistic past).
-            out = jnp.arange(L) > self.known
+            k = jnp.arange(start, start + L)
+            out = k > self.known
             if self.since is not None:
-                out = out | (jnp.arange(L) < self.since)
+                out = out | (k < self.since)
             r = jnp.where(out, self.big, r)
         return r
 
@@ -208,7 +209,7 @@ def soft_robustness(formula, signal, dt: float, names, tau: float, until: str = 
     too, so only samples since..known count (a window's own robustness, whatever the past
     did). Returns [...]. Jit- and grad-friendly; the signal must cover the horizon."""
     x = jnp.asarray(signal)
-    need = interval_samples(0.0, float(formula.horizon), float(dt))[1] + 1
+    need = samples_needed(formula, dt)
     if x.shape[-2] < need:
         raise ValueError(f"signal has {x.shape[-2]} samples, the formula needs {need}")
     return _SoftEval(x, float(dt), tuple(names), until, tau, known, big, since)(formula, 1)[..., 0]

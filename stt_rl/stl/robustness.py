@@ -130,7 +130,9 @@ def _check(formula: Formula, T: int, n: int, dt: float, names: tuple[str, ...], 
 
 
 class _Eval:
-    """One evaluation: node traces on the first ``L`` samples, shared subformulas computed once."""
+    """One evaluation: node traces on ``L`` samples from sample ``start``, shared subformulas
+    computed once. An operand is evaluated only on the samples its operator's windows read
+    (from ``start + a``): a goal at [25, 26] s reads its operand over [25, 26 + b], not from 0."""
 
     def __init__(self, x: jnp.ndarray, dt: float, names: tuple[str, ...], until: str):
         self.x = x  # [..., T, n]
@@ -140,56 +142,62 @@ class _Eval:
         self.until = until
         self.memo: dict = {}
 
-    def comp(self, name: str, L: int) -> jnp.ndarray:
-        return self.x[..., :L, self.index[name]]
+    def comp(self, name: str, L: int, start: int = 0) -> jnp.ndarray:
+        return self.x[..., start:start + L, self.index[name]]
 
-    def lin(self, terms, L: int) -> jnp.ndarray:
+    def lin(self, terms, L: int, start: int = 0) -> jnp.ndarray:
         out = jnp.zeros(self.x.shape[:-2] + (L,), self.x.dtype)
         for name, c in terms:
-            out = out + c * self.comp(name, L)
+            out = out + c * self.comp(name, L, start)
         return out
 
     def const(self, v: float, L: int) -> jnp.ndarray:
         return jnp.full(self.x.shape[:-2] + (L,), v, self.x.dtype)
 
-    def __call__(self, f: Formula, L: int) -> jnp.ndarray:
-        key = (f, L)
+    def __call__(self, f: Formula, L: int, start: int = 0) -> jnp.ndarray:
+        key = (f, start, L)
         if key not in self.memo:
-            self.memo[key] = self._eval(f, L)
+            self.memo[key] = self._eval(f, L, start)
         return self.memo[key]
 
-    def _child_len(self, f, L: int) -> tuple[int, int, int]:
+    def _child(self, f, L: int, start: int, lead: bool = False) -> tuple[int, int, int, int]:
+        """(ka, kb, cs, Lc): the operand of the temporal operator ``f`` evaluated on ``Lc``
+        samples from ``cs``, and f's window offsets [ka, kb] relative to ``cs``. The operand is
+        read from ``start + a`` (from ``start`` with ``lead``: the standard until's phi1 before
+        the window)."""
         ka, kb = interval_samples(f.a, f.b, self.dt)
-        return ka, kb, min(self.T, L + max(kb, 0))
+        shift = 0 if lead or ka > kb else max(ka, 0)
+        cs = start + shift
+        return ka - shift, kb - shift, cs, max(0, min(self.T - cs, L + max(kb, 0) - shift))
 
-    def _eval(self, f: Formula, L: int) -> jnp.ndarray:
+    def _eval(self, f: Formula, L: int, start: int) -> jnp.ndarray:
         if isinstance(f, TrueF):
             return self.const(jnp.inf, L)
         if isinstance(f, FalseF):
             return self.const(-jnp.inf, L)
         if isinstance(f, Linear):
-            lhs = self.lin(f.terms, L)
+            lhs = self.lin(f.terms, L, start)
             return lhs - f.bound if f.op in (">=", ">") else f.bound - lhs
         if isinstance(f, Abs):
-            mag = jnp.abs(self.lin(f.terms, L) + f.offset)
+            mag = jnp.abs(self.lin(f.terms, L, start) + f.offset)
             return mag - f.bound if f.op in (">=", ">") else f.bound - mag
         if isinstance(f, InRegion):
-            return self.region(f.region, L)
+            return self.region(f.region, L, start)
         if isinstance(f, Not):
-            return -self(f.arg, L)
+            return -self(f.arg, L, start)
         if isinstance(f, And):
-            return _fold(jnp.minimum, [self(a, L) for a in f.args])
+            return _fold(jnp.minimum, [self(a, L, start) for a in f.args])
         if isinstance(f, Or):
-            return _fold(jnp.maximum, [self(a, L) for a in f.args])
+            return _fold(jnp.maximum, [self(a, L, start) for a in f.args])
         if isinstance(f, Implies):
-            return jnp.maximum(-self(f.lhs, L), self(f.rhs, L))
+            return jnp.maximum(-self(f.lhs, L, start), self(f.rhs, L, start))
         if isinstance(f, (Always, Eventually)):
-            ka, kb, Lc = self._child_len(f, L)
-            r = self(f.arg, Lc)
+            ka, kb, cs, Lc = self._child(f, L, start)
+            r = self(f.arg, Lc, cs)
             return (window_min if isinstance(f, Always) else window_max)(r, ka, kb, L)
         if isinstance(f, (Until, Release)):
-            ka, kb, Lc = self._child_len(f, L)
-            r1, r2 = self(f.lhs, Lc), self(f.rhs, Lc)
+            ka, kb, cs, Lc = self._child(f, L, start, lead=self.until != "paper")
+            r1, r2 = self(f.lhs, Lc, cs), self(f.rhs, Lc, cs)
             if isinstance(f, Release):  # phi1 R phi2 = !(!phi1 U !phi2)
                 return -self.until_op(-r1, -r2, ka, kb, L)
             return self.until_op(r1, r2, ka, kb, L)
@@ -205,15 +213,15 @@ class _Eval:
             return w
         return jnp.minimum(window_min(r1, 0, ka - 1, L), w)
 
-    def region(self, region, L: int) -> jnp.ndarray:
+    def region(self, region, L: int, start: int = 0) -> jnp.ndarray:
         if isinstance(region, Box):
             faces = []
             for name, lo, hi in region.bounds:
-                v = self.comp(name, L)
+                v = self.comp(name, L, start)
                 faces.append(jnp.minimum(v - lo, hi - v))
             return _fold(jnp.minimum, faces)
         if isinstance(region, Ball):
-            sq = sum((self.comp(n, L) - c) ** 2 for n, c in region.center)
+            sq = sum((self.comp(n, L, start) - c) ** 2 for n, c in region.center)
             # sqrt has an infinite slope at 0: keep the gradient finite at the centre.
             pos = sq > 0
             dist = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
