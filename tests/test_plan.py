@@ -210,3 +210,20 @@ def test_tube_ranges_reach_the_thresholds_of_atoms_of_several_variables():
     tube = tubes.synthesize(stl.Spec(("w1", "w2", "w3"), 10.0, stl.parse("F[2,8] (w1 + w2 >= 1)"), initial=init),
                             dt=0.1)
     assert tube.margin > 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 4), k=st.integers(1, 5), seed=st.integers(0, 2**31 - 1))
+def test_spd_solve_is_numpys_solve(m, k, seed):
+    """lqr.spd_solve (the Riccati steps' unrolled Cholesky) against numpy's solve, on random
+    well-conditioned SPD matrices, for a vector and a matrix right-hand side."""
+    from stt_rl.plan.lqr import spd_solve
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(m, m))
+    Q = A @ A.T + m * np.eye(m)
+    R = rng.normal(size=(m, k))
+    got = np.asarray(spd_solve(jnp.asarray(Q, jnp.float32), jnp.asarray(R, jnp.float32)))
+    np.testing.assert_allclose(got, np.linalg.solve(Q, R), rtol=1e-4, atol=1e-5)
+    v = np.asarray(spd_solve(jnp.asarray(Q, jnp.float32), jnp.asarray(R[:, 0], jnp.float32)))
+    np.testing.assert_allclose(v, np.linalg.solve(Q, R[:, 0]), rtol=1e-4, atol=1e-5)

@@ -6,11 +6,33 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["tvlqr", "closed_loop", "riccati_step", "jacobians"]
+__all__ = ["tvlqr", "closed_loop", "riccati_step", "jacobians", "spd_solve"]
 
 
 FD_STEP = 1e-2
 """Central-difference step, as a share of each component's scale."""
+
+
+def spd_solve(Q, R):
+    """Q^-1 R for a small symmetric positive definite Q [m, m] (R [m] or [m, k]): a Cholesky
+    unrolled over the static m in plain arithmetic. Inside the Riccati recursions' scans, a
+    LAPACK call a step (``jnp.linalg.solve``, ``cholesky``) cost more than the step's algebra
+    (the cart-pole's 1500-step backward pass: 5.7 -> 4.0 ms on the CPU)."""
+    m = Q.shape[-1]
+    if m == 1:
+        return R / Q[0, 0]
+    L = [[None] * m for _ in range(m)]
+    for i in range(m):
+        for j in range(i + 1):
+            acc = Q[i, j] - sum(L[i][k] * L[j][k] for k in range(j))
+            L[i][j] = jnp.sqrt(acc) if i == j else acc / L[j][j]
+    y = []  # L y = R
+    for i in range(m):
+        y.append((R[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * m  # L' x = y
+    for i in reversed(range(m)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, m))) / L[i][i]
+    return jnp.stack(x)
 
 
 def jacobians(step, X, U, hx, hu):
@@ -45,7 +67,8 @@ def tvlqr(step, X, U, Q, R, hx=None, hu=None):
 
     def back(P, ab):
         a, b = ab
-        K = jnp.linalg.solve(R + b.T @ P @ b, b.T @ P @ a)
+        H = R + b.T @ P @ b
+        K = spd_solve(0.5 * (H + H.T), b.T @ P @ a)
         P = Q + a.T @ P @ (a - b @ K)
         return 0.5 * (P + P.T), K
 
@@ -82,9 +105,8 @@ def riccati_step(A, B, gx, gz, W, V):
         Qx, Qu = -qx + a.T @ p, -qz + b.T @ p
         Quu = V + b.T @ P @ b
         Qux = b.T @ P @ a
-        L = jnp.linalg.cholesky(0.5 * (Quu + Quu.T))
-        solve = lambda r: jax.scipy.linalg.cho_solve((L, True), r)  # noqa: E731
-        k, K = -solve(Qu), -solve(Qux)
+        Quu = 0.5 * (Quu + Quu.T)
+        k, K = -spd_solve(Quu, Qu), -spd_solve(Quu, Qux)
         P = W + a.T @ P @ a + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
         p = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
         return (0.5 * (P + P.T), p), (k, K)
