@@ -1,6 +1,7 @@
 """The dynamics-aware planner (stt_rl.plan): smooth robustness against the monitor, references
 that the system can fly within its input fraction, certified tubes around them, and the clear
 error for a spec that the system cannot meet within its limits."""
+import dataclasses
 import math
 
 import jax
@@ -227,3 +228,54 @@ def test_spd_solve_is_numpys_solve(m, k, seed):
     np.testing.assert_allclose(got, np.linalg.solve(Q, R), rtol=1e-4, atol=1e-5)
     v = np.asarray(spd_solve(jnp.asarray(Q, jnp.float32), jnp.asarray(R[:, 0], jnp.float32)))
     np.testing.assert_allclose(v, np.linalg.solve(Q, R[:, 0]), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("text, reach", [
+    ("G[1,17] F[0,3] (x >= 0.5)", 3.0),
+    ("G[0,9] F[0,4] G[0,1] (x >= 1)", 5.0),
+    ("F[3,6] G[0,2] (x >= 1) & F[0,3] (y <= 0)", 2.0),
+    ("(x >= 1) U[0,5] (F[1,2] (y <= 0))", 2.0),
+    ("!(F[0,6] (x >= 1)) | G[2,4] (y >= 0)", 0.0),
+    ("F[0,3] (x >= 1) & (x <= 2)", 0.0),
+])
+def test_nested_reach_is_the_longest_nested_horizon(text, reach):
+    from stt_rl.plan.reference import free_window, nested_reach
+    f = stl.parse(text)
+    assert nested_reach(f) == pytest.approx(reach)
+    assert nested_reach(f) <= f.horizon
+    w = free_window(f, PlanSettings())
+    if reach + PlanSettings().stride > PlanSettings().window:
+        assert w == pytest.approx(reach + PlanSettings().stride)
+    else:
+        assert w is None
+    assert free_window(f, PlanSettings(free_restarts=0)) is None
+
+
+def test_the_free_sampling_runs_only_where_a_nested_window_outreaches_the_sampler(monkeypatch):
+    # Infeasible (8 rad/s within 1 s, as above) and nested: G[0,0.4] F[0,0.6]. With a 0.5 s window
+    # the sampler never sees a whole 0.6 s window, so the planner samples again, free of the warm
+    # start, before it reports the error.
+    from stt_rl.plan import reference as R
+    calls = []
+    orig = R.Programs.sample
+
+    def spy(self, seed, g, rs, pull_w, program="sample"):
+        calls.append((program, float(np.sum(pull_w))))
+        return orig(self, seed, g, rs, pull_w, program)
+
+    monkeypatch.setattr(R.Programs, "sample", spy)
+    spec = _spec("G[0,0.4] F[0,0.6] (w3 >= 8.0)", ("w1", "w2", "w3"), 1.0,
+                 {"w1": [0, 0.1], "w2": [0, 0.1], "w3": [0.4, 0.6]})
+    env = envs.dynamics("spacecraft", horizon=1.0)
+    st_ = PlanSettings(restarts=1, samples=32, mppi_iterations=1, refine_iterations=2, track_iterations=2,
+                       window=0.5, stride=0.2, free_restarts=2)
+    with pytest.raises(PlanInfeasibleError) as e:
+        plan_tube(spec, env, shape="rect", settings=st_)
+    assert [c[0] for c in calls] == ["sample", "free"]
+    assert calls[1][1] == 0.0  # no pull towards the warm start
+    # tracked, sampled, joined or not, their polishes, then 2 free plans and their 2 polishes
+    assert len(e.value.reference.restart_robustness) >= 4 + 2
+    calls.clear()
+    with pytest.raises(PlanInfeasibleError):
+        plan_tube(spec, env, shape="rect", settings=dataclasses.replace(st_, free_restarts=0))
+    assert [c[0] for c in calls] == ["sample"]

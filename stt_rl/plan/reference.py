@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from stt_rl.stl import robustness as monitor
-from stt_rl.stl.formula import nnf
+from stt_rl.stl.formula import Always, Eventually, Release, Until, nnf
 
 from .ilqr import refine
 from .lqr import FD_STEP, tvlqr
@@ -44,7 +44,9 @@ from .smooth import soft_robustness
 from .system import System, input_ratio
 from stt_rl.xla import on_host
 
-__all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "FAST_COMPILE"]
+__all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "nested_reach", "FAST_COMPILE"]
+
+_TEMPORAL = (Always, Eventually, Until, Release)
 
 # The planner's programs run for milliseconds and compile for seconds: XLA's cheapest backend
 # optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
@@ -99,6 +101,16 @@ class PlanSettings:
     """Weight of the mean squared distance to the warm start along the window (MPPI) and the
     horizon (the polish), in the same units as ``pull``: among plans of equal robustness the one
     closest to the MILP's calm path."""
+    free_restarts: int = 8
+    """Where no plan satisfies the spec and a temporal operator nested in another reads further
+    ahead than ``window`` (G[1,17] F[0,3]: a window shorter than 3 s never sees a whole one, so
+    its own robustness is always optimistic there): MPPI once more with this many restarts, a
+    window covering that nested horizon plus one ``stride`` (at most ``free_window_max``), and
+    no pull towards the warm start, whose rhythm may be one the dynamics cannot follow (the
+    MILP's centre may visit every 2.6 s at 1 m where a hanging pole allows 0.75 m every 3 s).
+    Then each such plan is polished, free of the warm start too. 0: off."""
+    free_window_max: float = 6.0
+    """Longest window of that second sampling, seconds (its cost grows with the window)."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
@@ -138,6 +150,31 @@ def state_scales(guess: np.ndarray, system: System) -> np.ndarray:
     init = system.init_hi - system.init_lo
     big = max(float(np.max(span)), 1e-3)
     return np.maximum.reduce([span, init, np.full_like(span, 0.05 * big)]).astype(np.float32)
+
+
+def nested_reach(formula) -> float:
+    """How far ahead of its own time a temporal operator nested in another reads (the longest
+    such sub-formula's horizon, seconds): 3 for G[1,17] F[0,3] phi, 5 for G[0,9] F[0,4] G[0,1] phi,
+    0 with no nesting."""
+    best = 0.0
+    stack = [(nnf(formula), False)]
+    while stack:
+        f, under = stack.pop()
+        temporal = isinstance(f, _TEMPORAL)
+        if temporal and under:
+            best = max(best, float(f.horizon))
+        stack.extend((c, under or temporal) for c in f.children)
+    return best
+
+
+def free_window(formula, settings: "PlanSettings") -> float | None:
+    """The window of the free second sampling (``PlanSettings.free_restarts``): the nested reach
+    plus one stride, where that is longer than ``window`` and at most ``free_window_max``; else
+    None (no such sampling)."""
+    if settings.free_restarts <= 0:
+        return None
+    w = nested_reach(formula) + settings.stride
+    return w if settings.window < w <= settings.free_window_max else None
 
 
 def _steps(seconds: float, dt: float, least: int) -> int:
@@ -184,7 +221,7 @@ class Programs:
             return (jnp.mean(jnp.sum(u ** 2, -1))
                     + st.smoothness * jnp.mean(jnp.sum(jnp.diff(u, axis=0) ** 2, -1)))
 
-        def window_objective(X, Z, known, g, rs, pull_w):
+        def window_objective(X, Z, known, g, rs, pull_w, H):
             # Sampling needs no gradient: the monitor's own max/min (temperature 0), cheaper.
             rho = soft_robustness(formula, X[:T + 1, idx], dt, svars, 0.0, until,
                                   known=known, big=1e3 * rs)
@@ -229,12 +266,14 @@ class Programs:
                                curvature=w[0] * wt[:, None] * pull_w / rs ** 2, count=count)
             return Xn, Zn, U, K
 
-        def sample(seed, g, rs, pull_w):
-            """Stage 1: receding-horizon MPPI, ``restarts`` runs at once."""
-            keys = jax.random.split(jax.random.PRNGKey(seed), st.restarts)
-            return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g, rs, pull_w),
-                                             system, x0, T, window=H, stride=Rs, samples=st.samples,
-                                             iterations=st.mppi_iterations, noise=st.noise, key=key))(keys)
+        def sampler(H, restarts):
+            def sample(seed, g, rs, pull_w):
+                """Stage 1: receding-horizon MPPI over windows of H steps, ``restarts`` runs at once."""
+                keys = jax.random.split(jax.random.PRNGKey(seed), restarts)
+                return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g, rs, pull_w, H),
+                                                 system, x0, T, window=H, stride=Rs, samples=st.samples,
+                                                 iterations=st.mppi_iterations, noise=st.noise, key=key))(keys)
+            return sample
 
         f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
         i32 = jax.ShapeDtypeStruct((), jnp.int32)
@@ -243,8 +282,15 @@ class Programs:
             "ilqr": (jax.jit(ilqr, compiler_options=PLAN_COMPILE),
                      (f32(T + 1, n), f32(T, m), f32(its), i32, f32(2), f32(), f32(T + 1, n), f32(T + 1), f32(n), f32(),
                       f32(n))),
-            "sample": (jax.jit(sample, compiler_options=SAMPLE_COMPILE), (i32, f32(T + 1, n), f32(), f32(n))),
+            "sample": (jax.jit(sampler(H, st.restarts), compiler_options=SAMPLE_COMPILE),
+                       (i32, f32(T + 1, n), f32(), f32(n))),
         }
+        fw = free_window(formula, st)
+        self.free = fw is not None  # the free second sampling (PlanSettings.free_restarts)
+        if self.free:
+            Hf = _steps(fw, dt, 10)
+            self._programs["free"] = (jax.jit(sampler(Hf, st.free_restarts), compiler_options=SAMPLE_COMPILE),
+                                      (i32, f32(T + 1, n), f32(), f32(n)))
         self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
         self._lock = threading.Lock()
 
@@ -287,9 +333,9 @@ class Programs:
         return self._compile("ilqr")(f(X), f(Z), f(taus), np.int32(count), f(w), np.float32(follow), f(g), f(wt),
                                      f(s), np.float32(rs), f(pull_w))
 
-    def sample(self, seed, g, rs, pull_w):
-        return self._compile("sample")(np.int32(seed), np.asarray(g, np.float32), np.float32(rs),
-                                       np.asarray(pull_w, np.float32))
+    def sample(self, seed, g, rs, pull_w, program: str = "sample"):
+        return self._compile(program)(np.int32(seed), np.asarray(g, np.float32), np.float32(rs),
+                                      np.asarray(pull_w, np.float32))
 
 
 def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSettings(), *,
@@ -402,6 +448,19 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                 continue
             Xp, Zp = polish(Xc, Zc)
             cands.append((judge(Xp), Xp, Zp))
+    if progs.free and not max(c[0] for c in cands) > 0:
+        # Stage 3, where nothing satisfies the spec and a nested window outreaches the sampler's
+        # (PlanSettings.free_restarts): sampling again over a window that sees it whole, free of
+        # the warm start, and each plan polished free of it (pull weights zero).
+        free = np.zeros_like(pull_w)
+        Xf, Zf = progs.sample(st.seed + 1, g, rs, free, program="free")
+        for Xc, Zc in zip(np.asarray(Xf), np.asarray(Zf)):
+            cands.append((judge(Xc), Xc, Zc))
+            if st.refine_iterations > 0:
+                Xp, Zp, _, _ = progs.ilqr(Xc, np.clip(Zc, -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0,
+                                          g, ones, s, rs, free)
+                Xp, Zp = np.asarray(Xp), np.asarray(Zp)
+                cands.append((judge(Xp), Xp, Zp))
     rho = np.asarray([c[0] for c in cands])
     best = int(np.argmax(rho))
     _, X, Z = cands[best]
