@@ -40,9 +40,9 @@ def initial_box(initial: Mapping[str, Sequence[float] | float], state_names: Seq
     unknown = sorted(set(initial) - set(state_names))
     missing = [n for n in state_names if n not in initial]
     if unknown or missing:
-        raise ValueError(
-            f"initial set: unknown variables {unknown}, missing {missing}; the state is {tuple(state_names)}"
-        )
+        what = "; ".join(([f"unknown variables {unknown}"] if unknown else [])
+                         + ([f"no interval for {missing}"] if missing else []))
+        raise ValueError(f"initial set: {what}; the state is {tuple(state_names)}")
     lo, hi = [], []
     for name in state_names:
         iv = np.atleast_1d(np.asarray(initial[name], np.float64))

@@ -371,17 +371,32 @@ def env_config(cfg: Config, spec):
     env.dt, then env.overrides (env.factory is loaded first)."""
     load_env_factory(cfg)
     kw: dict = {"horizon": float(spec.horizon)}
-    if spec.initial:
-        kw["initial"] = {k: tuple(v) for k, v in spec.initial.items()}
     if cfg.env.dt is not None:
         kw["dt"] = cfg.env.dt
     kw.update(cfg.env.overrides)
     try:
+        base = envs.config(cfg.env.name, **kw)
+        if spec.initial and "initial" not in cfg.env.overrides:
+            kw["initial"] = _initial_set(cfg.env.name, spec, dict(base.initial))
         return envs.config(cfg.env.name, **kw)
     except ValueError as e:
         raise ConfigError(f"env.name: {e}") from None
     except TypeError as e:
         raise ConfigError(f"env.overrides: {e}") from None
+
+
+def _initial_set(env_name: str, spec, default: dict) -> dict:
+    """The env's initial box: the spec's intervals, and the env's default one for each state
+    variable the spec leaves free (a spec's unlisted variables are unconstrained; the system
+    still starts somewhere), with a note naming them."""
+    init = {k: tuple(v) for k, v in spec.initial.items()}
+    free = [k for k in default if k not in init]
+    if free and all(k in default for k in init):
+        print(f"note: the spec's initial set leaves {', '.join(free)} free: they start in the "
+              f"{env_name} env's default box (" + ", ".join(f"{k} in [{default[k][0]:g}, {default[k][1]:g}]"
+                                                      for k in free) + ")", file=sys.stderr)
+        return {k: init.get(k, tuple(default[k])) for k in default}
+    return init
 
 
 def _state_scale(cfg: Config, state_names) -> np.ndarray:

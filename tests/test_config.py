@@ -186,3 +186,29 @@ def test_bounds_of_a_config_hold_for_its_defaults():
     C.check(C.load(None))  # the defaults are within every bound
     with pytest.raises(ValueError, match="not a bound"):
         C.bound("between 0 and 1")
+
+
+def test_a_spec_initial_set_over_some_state_variables_keeps_the_envs_default_for_the_rest(tmp_path, capsys):
+    # A spec's unlisted variables are free; the system still starts somewhere: the env's default
+    # interval for each, and a note that names them.
+    from stt_rl import task
+    cfg_path = tmp_path / "c.toml"
+    cfg_path.write_text('[env]\nname = "cartpole"\n[spec]\nvariables = ["x", "theta"]\nhorizon = 4.0\n'
+                        'formula = "G[0,4] abs(theta) <= 0.3"\ninitial = { x = [-0.2, 0.2], theta = [-0.05, 0.05] }\n'
+                        '[tube]\nshape = "rect"\n')
+    cfg = task.load_config(str(cfg_path))
+    env_cfg = task.env_config(cfg, task.spec_of(cfg))
+    init = {k: tuple(v) for k, v in env_cfg.initial.items()}
+    assert list(init) == ["x", "x_dot", "theta", "theta_dot"]
+    assert init["x"] == (-0.2, 0.2) and init["theta"] == (-0.05, 0.05)
+    assert init["x_dot"] == (-0.05, 0.05) and init["theta_dot"] == (-0.05, 0.05)  # the cart-pole's defaults
+    err = capsys.readouterr().err
+    assert "leaves x_dot, theta_dot free" in err and "x_dot in [-0.05, 0.05]" in err
+    # A spec over every state variable: its own box, and no note.
+    cfg_path.write_text('[env]\nname = "cartpole"\n[spec]\nvariables = ["x", "x_dot", "theta", "theta_dot"]\n'
+                        'horizon = 4.0\nformula = "G[0,4] abs(theta) <= 0.3"\ninitial = { x = [-0.2, 0.2], '
+                        'x_dot = [0, 0], theta = [-0.05, 0.05], theta_dot = [0, 0] }\n[tube]\nshape = "rect"\n')
+    cfg = task.load_config(str(cfg_path))
+    env_cfg = task.env_config(cfg, task.spec_of(cfg))
+    assert tuple(env_cfg.initial["x_dot"]) == (0.0, 0.0)
+    assert "free" not in capsys.readouterr().err
