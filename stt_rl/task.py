@@ -47,6 +47,7 @@ from stt_rl.rundir import RUN_FILE, TUBE_FILE, fresh_run_dir, save_run_tube, spe
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
 from stt_rl.stl import SpecError
+from stt_rl.stl.constant import constant_value
 from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config", "tube_settings",
@@ -220,6 +221,19 @@ def spec_of(cfg: Config):
     if not os.path.isfile(s.path):
         raise ConfigError(f"spec.path: no such file: {s.path}")
     return stl.load_spec(s.path)
+
+
+def check_not_constant(spec) -> None:
+    """A spec whose formula holds on no signal is an error; one that holds on every signal gets a
+    note (``stl.constant.constant_value``: true and false folded through it)."""
+    v = constant_value(spec.formula)
+    if v is False:
+        raise SpecError("the formula holds on no signal: with true and false folded through it, it is "
+                        "false", key="spec.formula", path=spec.source)
+    if v is True:
+        print("note: the formula holds on every signal (with true and false folded through it, it is "
+              "true), so there is nothing to satisfy; check the operators' precedence: -> binds "
+              "loosest, so 'a & b -> c' is '(a & b) -> c'", file=sys.stderr)
 
 
 def _spec_file_tube(cfg: Config) -> dict:
@@ -472,6 +486,7 @@ def build_task(cfg: Config, run_dir: str | None = None, mark=None) -> Task:
     mark = mark or (lambda phase: None)
     validate(cfg)
     spec = spec_of(cfg)
+    check_not_constant(spec)
     env_cfg = env_config(cfg, spec)
     mark("build")
     tube = _run_tube(cfg, spec, env_cfg, run_dir)

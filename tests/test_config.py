@@ -212,3 +212,13 @@ def test_a_spec_initial_set_over_some_state_variables_keeps_the_envs_default_for
     env_cfg = task.env_config(cfg, task.spec_of(cfg))
     assert tuple(env_cfg.initial["x_dot"]) == (0.0, 0.0)
     assert "free" not in capsys.readouterr().err
+
+
+def test_a_formula_that_holds_on_every_signal_gets_a_note(capsys):
+    from stt_rl import stl, task
+    spec = stl.spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "G[0,1] (x >= 1) & F[0,1] (x <= 0) -> true"})
+    task.check_not_constant(spec)
+    err = capsys.readouterr().err
+    assert "holds on every signal" in err and "precedence" in err
+    task.check_not_constant(stl.spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "F[0,1] (x <= 0)"}))
+    assert capsys.readouterr().err == ""

@@ -301,3 +301,17 @@ def test_planner_evaluator_at_temperature_zero_is_the_monitor(f, dt, extra, seed
 
 def _nodes(f):
     return 1 + sum(_nodes(c) for c in f.children)
+
+
+@given(f=formulas, dt=ST_DT, seed=st.integers(0, 2**31 - 1), until=st.sampled_from(["paper", "standard"]))
+def test_a_constant_formula_has_infinite_robustness_on_every_signal(f, dt, seed, until):
+    # constant_value folds true/false: where it says True (False) the reference semantics must give
+    # +inf (-inf) at t = 0 on any signal; where it says None nothing is claimed.
+    from stt_rl.stl.constant import constant_value
+    v = constant_value(f)
+    if v is None:
+        return
+    T = samples_needed(f, dt)
+    for s in range(3):
+        ref = ref_trace(f, _signal(seed + s, T), dt, until)
+        assert ref[0] == (np.inf if v else -np.inf), (str(f), v, ref[0])

@@ -259,6 +259,15 @@ def test_a_bad_spec_file_names_its_line(capsys, tmp_path):
     _one_line_error(rc, err, "spec error:", str(spec), "line 4", "Nowhere", excerpt=True)
 
 
+def test_a_formula_that_holds_on_no_signal_is_refused(capsys, tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[env]\nname = "spacecraft"\n[spec]\nvariables = ["w1", "w2", "w3"]\nhorizon = 2.0\n'
+                   'formula = "F[0,1] false & G[0,2] (w1 <= 1)"\n[tube]\nshape = "rect"\n')
+    rc, err = _run(train_main, [str(cfg), f"run.out_dir={tmp_path / 'run'}"], capsys)
+    _one_line_error(rc, err, "spec error:", str(cfg), "spec.formula", "holds on no signal")
+    assert not (tmp_path / "run").exists()
+
+
 # --------------------------------------------------------------------------- run.out_dir
 
 
