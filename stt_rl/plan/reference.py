@@ -111,6 +111,10 @@ class PlanSettings:
     Then each such plan is polished, free of the warm start too. 0: off."""
     free_window_max: float = 6.0
     """Longest window of that second sampling, seconds (its cost grows with the window)."""
+    repolish: int = 4
+    """Where no plan of the first stages satisfies the spec: at most this many more polishes of
+    the best plan (each restarts the temperature schedule), while each raises its robustness
+    (0: none). A spec whose first plans satisfy it never runs them."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
@@ -448,7 +452,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                 continue
             Xp, Zp = polish(Xc, Zc)
             cands.append((judge(Xp), Xp, Zp))
-    if progs.free and not max(c[0] for c in cands) > 0:
+    failing = not max(c[0] for c in cands) > 0  # the stages below run only where nothing satisfies the spec
+    if progs.free and failing:
         # Stage 3, where nothing satisfies the spec and a nested window outreaches the sampler's
         # (PlanSettings.free_restarts): sampling again over a window that sees it whole, free of
         # the warm start, and each plan polished free of it (pull weights zero).
@@ -461,6 +466,20 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                                           g, ones, s, rs, free)
                 Xp, Zp = np.asarray(Xp), np.asarray(Zp)
                 cands.append((judge(Xp), Xp, Zp))
+    if failing and st.refine_iterations > 0:
+        # Stage 4: the best plan polished again, its temperature schedule restarted, while that
+        # raises it (PlanSettings.repolish): a plan near the boundary keeps climbing (the hanging
+        # shuttle's free plan 0.029 -> 0.049 -> 0.064 in two rounds).
+        r, Xc, Zc = max(cands, key=lambda c: c[0])
+        for _ in range(st.repolish):
+            Xp, Zp, _, _ = progs.ilqr(Xc, np.clip(Zc, -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0,
+                                      g, ones, s, rs, np.zeros_like(pull_w) if progs.free else pull_w)
+            Xp, Zp = np.asarray(Xp), np.asarray(Zp)
+            rp = judge(Xp)
+            cands.append((rp, Xp, Zp))
+            if not rp > r + 1e-3 * rs:
+                break
+            r, Xc, Zc = rp, Xp, Zp
     rho = np.asarray([c[0] for c in cands])
     best = int(np.argmax(rho))
     _, X, Z = cands[best]
