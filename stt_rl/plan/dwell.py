@@ -94,10 +94,15 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
         # The error's first line, and its first culprit where it lists them ("...:" then "  - ...").
         lines = str(e).splitlines()
-        why = (f"best robustness {e.best:.4g}" if isinstance(e, PlanInfeasibleError)
-               else lines[0] + (" " + lines[1].strip()[2:] if lines[0].endswith(":") and len(lines) > 1 else ""))
-        head = (f"note: no plan meets the spec with each eventuality held {seconds:g} s before the last "
-                f"{slack:g} of its window ({why})")
+        # A plan may meet the stronger spec yet leave no certified tube around it.
+        met = isinstance(e, PlanInfeasibleError) and e.best > 0
+        if isinstance(e, PlanInfeasibleError):
+            why = (f"its best plan meets it at robustness {e.best:.4g}, but no tube around that plan "
+                   "certifies" if met else f"best robustness {e.best:.4g}")
+        else:
+            why = lines[0] + (" " + lines[1].strip()[2:] if lines[0].endswith(":") and len(lines) > 1 else "")
+        head = (f"note: no {'certified tube' if met else 'plan'} meets the spec with each eventuality held "
+                f"{seconds:g} s before the last {slack:g} of its window ({why})")
         best = getattr(e, "reference", None)
         if best is not None:
             # The best plan for the stronger spec, if it satisfies the spec itself: its tube, with
