@@ -16,7 +16,11 @@
 2. **Local, over the whole horizon** (``stt_rl.plan.ilqr``): iLQR-style iterations on the
    smooth robustness of the whole signal, the temperature annealed towards the monitor's
    max/min, raise the margin.
-3. **Judged by the monitor** (hard robustness): the best of the restarts and of the stages is
+3. **Only where nothing so far satisfies the spec**: where a temporal operator nested in
+   another reads further ahead than the sampler's window, MPPI again over a window that sees it
+   whole, free of the warm start (``free_restarts``); then the best plan polished again while
+   that raises it (``repolish``).
+4. **Judged by the monitor** (hard robustness): the best of the restarts and of the stages is
    the reference. Every candidate is an exact rollout of the env's own step with every input
    inside ``input_fraction`` of the input set.
 
