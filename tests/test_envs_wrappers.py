@@ -230,7 +230,7 @@ def test_overrides_and_errors():
     assert float(s.info["u"][0]) == 5.0
     with pytest.raises(TypeError, match="valid keys"):
         envs.make("cartpole", mass=1.0)
-    with pytest.raises(ValueError, match="missing"):
+    with pytest.raises(ValueError, match=r"no interval for \['x_dot', 'theta', 'theta_dot'\]"):
         envs.make("cartpole", initial={"x": (0, 1)})
     with pytest.raises(ValueError, match="unknown environment"):
         envs.make("pendulum")

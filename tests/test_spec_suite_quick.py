@@ -210,14 +210,18 @@ HELDOUT = suite.SPECS_DIR.parent / "heldout"
 @pytest.mark.parametrize("path", sorted(HELDOUT.glob("*.toml")), ids=lambda p: p.stem)
 def test_heldout_configs_are_minimal_and_parse(path):
     """The held-out specs (benchmarks/spec_suite/heldout): a new user's minimal configs, with
-    nothing but the env's name, the spec, the tube's shape and out_dir."""
+    nothing but the env's name, the spec, the tube's shape and out_dir (and, for the specs on a
+    changed system, that system's own parameters: [env] overrides)."""
     from stt_rl import config as config_mod
     from stt_rl import stl
 
     with open(path, "rb") as f:
         doc = tomllib.load(f)
     assert set(doc) == {"env", "spec", "tube", "run"}
-    assert set(doc["env"]) == {"name"} and set(doc["tube"]) == {"shape"} and set(doc["run"]) == {"out_dir"}
+    assert set(doc["env"]) in ({"name"}, {"name", "overrides"})
+    assert set(doc["tube"]) == {"shape"} and set(doc["run"]) == {"out_dir"}
+    # overrides change the system's model parameters only, never the spec's horizon or initial set
+    assert not set(doc["env"].get("overrides", {})) & {"horizon", "initial", "dt"}
     assert config_mod.load(str(path)).env.name == doc["env"]["name"]
     spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
     assert spec.formula.horizon <= spec.horizon
