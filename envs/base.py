@@ -15,6 +15,7 @@ State layout (the contract the wrappers and the trainer read):
 """
 from __future__ import annotations
 
+import sys
 from typing import Callable, Mapping, Sequence
 
 import jax
@@ -52,6 +53,22 @@ def initial_box(initial: Mapping[str, Sequence[float] | float], state_names: Seq
         lo.append(a)
         hi.append(b)
     return np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+
+
+def fill_initial(initial: Mapping[str, Sequence[float]], default: Mapping[str, Sequence[float]],
+                 env_name: str = "the", note=None) -> dict:
+    """`initial` (a spec's box, which may leave state variables free) with the env's `default`
+    interval for each variable of `default` it leaves out, and a line to `note` (default: stderr)
+    naming them; `initial` as it is where it names a variable `default` lacks (initial_box
+    reports it)."""
+    init = {k: tuple(v) for k, v in initial.items()}
+    free = [k for k in default if k not in init]
+    if not free or not all(k in default for k in init):
+        return init
+    print(f"note: the spec's initial set leaves {', '.join(free)} free: they start in the {env_name} "
+          "env's default box (" + ", ".join(f"{k} in [{default[k][0]:g}, {default[k][1]:g}]" for k in free)
+          + ")", file=note or sys.stderr)
+    return {k: init.get(k, tuple(default[k])) for k in default}
 
 
 class DynamicsEnv(Env):

@@ -37,7 +37,7 @@ import numpy as np
 import envs
 from envs.aids import (ActionRepeat, ReferenceFeedback, TrainingEpisodeLimit, TubeFeatures, TubeStarts,
                        reference_arrays, reference_tracker)
-from envs.base import state_indices
+from envs.base import fill_initial, state_indices
 from envs.wrappers import Disturbance, EpisodeLength, NonFiniteGuard, TimeAugmentation
 from stt_rl import config as config_mod
 from stt_rl import config_io
@@ -47,7 +47,7 @@ from stt_rl.rundir import RUN_FILE, TUBE_FILE, fresh_run_dir, save_run_tube, spe
 from stt_rl.config import Config, ConfigError, TubeConfig
 from stt_rl.evaluator import make_evaluator
 from stt_rl.stl import SpecError
-from stt_rl.stl.constant import constant_value
+from stt_rl.stl.constant import check_constant
 from stt_rl.tubes import TubeInfeasibleError, TubeTimeoutError
 
 __all__ = ["Task", "load_config", "validate", "resolve", "spec_of", "env_config", "tube_settings",
@@ -223,19 +223,6 @@ def spec_of(cfg: Config):
     return stl.load_spec(s.path)
 
 
-def check_not_constant(spec) -> None:
-    """A spec whose formula holds on no signal is an error; one that holds on every signal gets a
-    note (``stl.constant.constant_value``: true and false folded through it)."""
-    v = constant_value(spec.formula)
-    if v is False:
-        raise SpecError("the formula holds on no signal: with true and false folded through it, it is "
-                        "false", key="spec.formula", path=spec.source)
-    if v is True:
-        print("note: the formula holds on every signal (with true and false folded through it, it is "
-              "true), so there is nothing to satisfy; check the operators' precedence: -> binds "
-              "loosest, so 'a & b -> c' is '(a & b) -> c'", file=sys.stderr)
-
-
 def _spec_file_tube(cfg: Config) -> dict:
     """The [tube] table of the spec file (spec.path), if it has one, its keys checked."""
     if not cfg.spec.path:
@@ -391,26 +378,12 @@ def env_config(cfg: Config, spec):
     try:
         base = envs.config(cfg.env.name, **kw)
         if spec.initial and "initial" not in cfg.env.overrides:
-            kw["initial"] = _initial_set(cfg.env.name, spec, dict(base.initial))
+            kw["initial"] = fill_initial(spec.initial, dict(base.initial), cfg.env.name)
         return envs.config(cfg.env.name, **kw)
     except ValueError as e:
         raise ConfigError(f"env.name: {e}") from None
     except TypeError as e:
         raise ConfigError(f"env.overrides: {e}") from None
-
-
-def _initial_set(env_name: str, spec, default: dict) -> dict:
-    """The env's initial box: the spec's intervals, and the env's default one for each state
-    variable the spec leaves free (a spec's unlisted variables are unconstrained; the system
-    still starts somewhere), with a note naming them."""
-    init = {k: tuple(v) for k, v in spec.initial.items()}
-    free = [k for k in default if k not in init]
-    if free and all(k in default for k in init):
-        print(f"note: the spec's initial set leaves {', '.join(free)} free: they start in the "
-              f"{env_name} env's default box (" + ", ".join(f"{k} in [{default[k][0]:g}, {default[k][1]:g}]"
-                                                      for k in free) + ")", file=sys.stderr)
-        return {k: init.get(k, tuple(default[k])) for k in default}
-    return init
 
 
 def _state_scale(cfg: Config, state_names) -> np.ndarray:
@@ -486,7 +459,7 @@ def build_task(cfg: Config, run_dir: str | None = None, mark=None) -> Task:
     mark = mark or (lambda phase: None)
     validate(cfg)
     spec = spec_of(cfg)
-    check_not_constant(spec)
+    check_constant(spec)
     env_cfg = env_config(cfg, spec)
     mark("build")
     tube = _run_tube(cfg, spec, env_cfg, run_dir)

@@ -215,10 +215,11 @@ def test_a_spec_initial_set_over_some_state_variables_keeps_the_envs_default_for
 
 
 def test_a_formula_that_holds_on_every_signal_gets_a_note(capsys):
-    from stt_rl import stl, task
+    from stt_rl import stl
+    from stt_rl.stl.constant import check_constant
     spec = stl.spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "G[0,1] (x >= 1) & F[0,1] (x <= 0) -> true"})
-    task.check_not_constant(spec)
+    check_constant(spec)
     err = capsys.readouterr().err
     assert "holds on every signal" in err and "precedence" in err
-    task.check_not_constant(stl.spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "F[0,1] (x <= 0)"}))
+    check_constant(stl.spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "F[0,1] (x <= 0)"}))
     assert capsys.readouterr().err == ""

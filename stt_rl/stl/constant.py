@@ -13,10 +13,13 @@ returns None where the value would depend on the until convention.
 """
 from __future__ import annotations
 
+import sys
+
+from .errors import SpecError
 from .nodes import (Always, And, Eventually, FalseF, Formula, Implies, Not, Or, Release, TrueF,
                     Until)
 
-__all__ = ["constant_value"]
+__all__ = ["constant_value", "check_constant"]
 
 
 def constant_value(f: Formula) -> bool | None:
@@ -53,3 +56,17 @@ def constant_value(f: Formula) -> bool | None:
             return True  # rhs holds throughout
         return False if (rhs is False and lhs is False) else None
     return None  # an atom
+
+
+def check_constant(spec, note=None) -> None:
+    """A ``SpecError`` (key spec.formula) where the spec's formula holds on no signal; a line to
+    ``note`` (default: stderr) where it holds on every signal, since that leaves nothing to
+    satisfy."""
+    v = constant_value(spec.formula)
+    if v is False:
+        raise SpecError("the formula holds on no signal: with true and false folded through it, it is "
+                        "false", key="spec.formula", path=spec.source)
+    if v is True:
+        print("note: the formula holds on every signal (with true and false folded through it, it is "
+              "true), so there is nothing to satisfy; check the operators' precedence: -> binds "
+              "loosest, so 'a & b -> c' is '(a & b) -> c'", file=note or sys.stderr)
