@@ -56,7 +56,7 @@ def initial_box(initial: Mapping[str, Sequence[float] | float], state_names: Seq
 
 
 def fill_initial(initial: Mapping[str, Sequence[float]], default: Mapping[str, Sequence[float]],
-                 env_name: str = "the", note=None) -> dict:
+                 env_name: str, note=None) -> dict:
     """`initial` (a spec's box, which may leave state variables free) with the env's `default`
     interval for each variable of `default` it leaves out, and a line to `note` (default: stderr)
     naming them; `initial` as it is where it names a variable `default` lacks (initial_box

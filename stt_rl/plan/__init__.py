@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from stt_rl.stl.formula import And, Always, Eventually, Or, Release, Until, nnf, subformulas
+from stt_rl.stl.formula import And, Or, nnf, subformulas
 from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
 from stt_rl.tubes.settings import MAX_SEGMENTS, auto_segments, initial_box, tube_variables, variable_ranges
 from stt_rl.tubes.synthesize import synthesize
@@ -38,7 +38,7 @@ from . import room
 from .dwell import plan_with_dwell, robustness_on
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
-from .reference import PlanSettings, Programs, Reference, plan_reference
+from .reference import _TEMPORAL, PlanSettings, Programs, Reference, plan_reference
 from .system import System, input_ratio, system_of
 from .tracker import Judge, retrack, tune_gains
 
@@ -120,7 +120,6 @@ def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:
     return guess
 
 
-_TEMPORAL = (Always, Eventually, Until, Release)
 
 
 def _window(f) -> tuple[float, float]:

@@ -381,10 +381,11 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     track_w = np.asarray([1.0, 0.0], np.float32)
     ones = np.ones((T + 1,), np.float32)
 
-    def polish(X, Z):
-        """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop."""
-        Xp, Zp, _, _ = ilqr(X, np.clip(np.asarray(Z), -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0, g,
-                            ones)
+    def polish(X, Z, pull=pull_w):
+        """The iLQR on the spec's smooth robustness, from (X, Z) followed in closed loop; `pull`:
+        the pull weights towards the warm start (zero: free of it)."""
+        Xp, Zp, _, _ = progs.ilqr(X, np.clip(np.asarray(Z), -2.5, 2.5), rho_taus, st.refine_iterations, polish_w,
+                                  1.0, g, ones, s, rs, pull)
         return np.asarray(Xp), np.asarray(Zp)
 
     def sample(seed, g):
@@ -466,9 +467,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         for Xc, Zc in zip(np.asarray(Xf), np.asarray(Zf)):
             cands.append((judge(Xc), Xc, Zc))
             if st.refine_iterations > 0:
-                Xp, Zp, _, _ = progs.ilqr(Xc, np.clip(Zc, -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0,
-                                          g, ones, s, rs, free)
-                Xp, Zp = np.asarray(Xp), np.asarray(Zp)
+                Xp, Zp = polish(Xc, Zc, free)
                 cands.append((judge(Xp), Xp, Zp))
     if failing and st.refine_iterations > 0:
         # Stage 4: the best plan polished again, its temperature schedule restarted, while that
@@ -476,9 +475,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # shuttle's free plan 0.029 -> 0.049 -> 0.064 in two rounds).
         r, Xc, Zc = max(cands, key=lambda c: c[0])
         for _ in range(st.repolish):
-            Xp, Zp, _, _ = progs.ilqr(Xc, np.clip(Zc, -2.5, 2.5), rho_taus, st.refine_iterations, polish_w, 1.0,
-                                      g, ones, s, rs, np.zeros_like(pull_w) if progs.free else pull_w)
-            Xp, Zp = np.asarray(Xp), np.asarray(Zp)
+            Xp, Zp = polish(Xc, Zc, np.zeros_like(pull_w) if progs.free else pull_w)
             rp = judge(Xp)
             cands.append((rp, Xp, Zp))
             if not rp > r + 1e-3 * rs:
