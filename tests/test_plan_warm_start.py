@@ -1,7 +1,11 @@
 """The warm start's MILP (plan._warm_start_milp): first with plan.WARM_START_NODES nodes, its
 best solution so far taken; with none by then, again to the MILP's own limits; a node limit the
 settings give is theirs (one solve)."""
+import math
+
+import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from stt_rl import plan
 from stt_rl.tubes.errors import TubeTimeoutError
@@ -98,3 +102,58 @@ def test_no_tube_with_the_automatic_knots_then_finer_knots_and_wider_ranges():
     assert tube.basis.segments == plan.FINER_KNOTS * auto_segments(spec.formula, 13.0, 0.1)
     with pytest.raises(TubeInfeasibleError):
         plan._warm_start_milp(spec, "rect", {"dt": 0.1, "segments": 13})
+
+
+# ------------------------------------------------------------------ the blended warm start's path
+
+class _Tube:
+    """A stand-in for a MILP tube: ``at_np(t)`` gives (a, b) = the box [lo, hi] or the ball
+    (centre, radius) at the times t, from tables over the steps."""
+
+    def __init__(self, shape, a, b):
+        self.shape, self.variables, self._a, self._b = shape, ("x", "y"), np.asarray(a), np.asarray(b)
+
+    def at_np(self, t):
+        return self._a, self._b
+
+
+def _system(x0, dt=0.1):
+    import types
+    return types.SimpleNamespace(x0=np.asarray(x0, np.float64), dt=dt, state_names=("x", "y", "theta"))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(0.1, 2.0), st.sampled_from(["rect", "ball"]),
+       st.floats(0.05, 1.0))
+def test_blended_warm_start_starts_at_the_initial_state_and_stays_in_the_tube(cx, cy, half, shape, tau):
+    """The blended path starts at x0, moves towards the tube's centre as a first-order lag of
+    time constant ``blend`` (each step at most the lag's share of the way), never leaves the tube
+    shrunk by BLEND_INSET, and reaches the centre where the tube is still; blend = 0 is the centre
+    itself (the MILP's path)."""
+    steps = 80
+    centre = np.tile([cx, cy], (steps + 1, 1))
+    if shape == "rect":
+        a, b = centre - half, centre + half
+    else:
+        a, b = centre, np.full((steps + 1, 1), half)
+    tube = _Tube(shape, a, b)
+    x0 = [0.0, 0.0, 0.3]
+    system = _system(x0)
+    plain = plan.warm_start(None, system, tube, steps)
+    np.testing.assert_allclose(plain[1:, :2], centre[1:], atol=1e-9)
+    np.testing.assert_allclose(plain[:, 2], 0.3)
+    g = plan.warm_start(None, system, tube, steps, blend=tau)
+    np.testing.assert_allclose(g[0], x0, atol=1e-12)
+    np.testing.assert_allclose(g[:, 2], 0.3)  # the variables the tube does not name: x0's
+    p = g[1:, :2]
+    if shape == "rect":
+        inset = plan.BLEND_INSET * (b - a)[1:]
+        assert np.all(p >= a[1:] + inset - 1e-9) and np.all(p <= b[1:] - inset + 1e-9)
+    else:
+        assert np.all(np.linalg.norm(p - a[1:], axis=1) <= (1 - plan.BLEND_INSET) * half + 1e-9)
+    # Each step takes the lag's share of the way to the (still) centre, and the clip, a
+    # projection onto a convex set holding the centre, only brings it nearer.
+    gain = 1 - math.exp(-0.1 / tau)
+    d = np.linalg.norm(g[:, :2] - centre, axis=1)
+    bound = (1 - gain) ** np.arange(steps + 1) * d[0]
+    assert np.all(d <= bound + 1e-9)

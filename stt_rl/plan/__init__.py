@@ -106,17 +106,39 @@ def _finer_settings(spec, kw: dict) -> dict | None:
     return {**kw, "segments": finer, "bounds": bounds}
 
 
-def warm_start(spec, system: System, tube, steps: int) -> np.ndarray:
+BLEND_INSET = 0.1
+"""The blended warm start stays this share of the tube's width (radius) inside its boundary."""
+
+
+def warm_start(spec, system: System, tube, steps: int, blend: float = 0.0) -> np.ndarray:
     """[steps+1, n]: the MILP tube's centre in its variables, the initial set's centre in the
-    others (a state path, not a trajectory: the planner makes it one)."""
+    others (a state path, not a trajectory: the planner makes it one). With ``blend`` > 0
+    (seconds) the path starts at the initial state and approaches the centre as a first-order
+    lag of that time constant, clipped to within ``BLEND_INSET`` of the tube's boundary, so it
+    stays in the MILP's certified tube (``PlanSettings.blend``)."""
     names = tuple(system.state_names)
     t = np.arange(steps + 1) * system.dt
     a, b = tube.at_np(t)
     centre = 0.5 * (a + b) if tube.shape == "rect" else a
     guess = np.tile(system.x0, (steps + 1, 1)).astype(np.float64)
-    for i, v in enumerate(tube.variables):
-        guess[:, names.index(v)] = centre[:, i]
+    k = np.asarray([names.index(v) for v in tube.variables], int)
+    guess[:, k] = centre
     guess[0] = system.x0
+    if blend > 0:
+        gain = 1.0 - np.exp(-float(system.dt) / float(blend))
+        p = guess[0, k].copy()
+        for j in range(1, steps + 1):
+            p = p + gain * (centre[j] - p)
+            if tube.shape == "rect":
+                inset = BLEND_INSET * (b[j] - a[j])
+                p = np.clip(p, a[j] + inset, b[j] - inset)
+            else:
+                d = p - a[j]
+                r = (1.0 - BLEND_INSET) * float(np.ravel(b[j])[0])
+                norm = float(np.linalg.norm(d))
+                if norm > r:
+                    p = a[j] + d * (r / norm)
+            guess[j, k] = p
     return guess
 
 
@@ -217,7 +239,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         coarse = _warm_start_milp(spec, shape, kw)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
-        guess = warm_start(spec, system, coarse, steps)
+        guess = warm_start(spec, system, coarse, steps, settings.blend)
         ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until, programs=programs)
     else:
         t_milp = time.perf_counter()
