@@ -23,6 +23,7 @@ the baselines, the report and the benchmarks all build their runs here.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -303,16 +304,23 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
     until = kw.get("until", "paper")
 
-    def plan_for(s, reference=None, variables=None):
+    def plan_for(s, reference=None, variables=None, start=None):
         return plan.plan_tube(s, bare, shape=kw.get("shape", "rect"), variables=variables or kw.get("variables"),
                               settings=settings, until=until, margin_share=float(cfg.tube.margin_share),
-                              milp=milp, widen=bool(cfg.tube.widen), reference=reference)
+                              milp=milp, widen=bool(cfg.tube.widen), reference=reference, start=start)
 
     seconds = float(env_cfg.dt) if cfg.tube.dwell is None else float(cfg.tube.dwell)
-    if seconds <= 0:
-        return plan_for(spec)
     slack = DWELL_SLACK if cfg.tube.dwell_slack is None else float(cfg.tube.dwell_slack)
-    return plan.plan_with_dwell(plan_for, spec, seconds, slack, float(env_cfg.dt), until)
+
+    def plan_from(start=None):
+        """The whole plan (the dwell's attempt first, where tube.dwell > 0), the reference from
+        ``start`` (None: the initial set's centre)."""
+        at = functools.partial(plan_for, start=start)
+        if seconds <= 0:
+            return at(spec)
+        return plan.plan_with_dwell(at, spec, seconds, slack, float(env_cfg.dt), until)
+
+    return plan.replan_from_worst(plan_from, plan_from(), settings.replan)
 
 
 def run_record(cfg: Config, spec, env_dt: float) -> dict:

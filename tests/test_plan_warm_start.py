@@ -118,8 +118,10 @@ class _Tube:
 
 
 def _system(x0, dt=0.1):
+    """A start x0 off the initial box's centre (a reference planned from another start)."""
     import types
-    return types.SimpleNamespace(x0=np.asarray(x0, np.float64), dt=dt, state_names=("x", "y", "theta"))
+    return types.SimpleNamespace(x0=np.asarray(x0, np.float64), dt=dt, state_names=("x", "y", "theta"),
+                                 init_lo=np.asarray([-1.0, -1.0, 0.1]), init_hi=np.asarray([1.0, 1.0, 0.7]))
 
 
 @settings(max_examples=40, deadline=None)
@@ -141,10 +143,11 @@ def test_blended_warm_start_starts_at_the_initial_state_and_stays_in_the_tube(cx
     system = _system(x0)
     plain = plan.warm_start(None, system, tube, steps)
     np.testing.assert_allclose(plain[1:, :2], centre[1:], atol=1e-9)
-    np.testing.assert_allclose(plain[:, 2], 0.3)
+    # the variables the tube does not name: the start, then the initial box's centre
+    np.testing.assert_allclose(plain[:, 2], [0.3] + [0.4] * steps)
     g = plan.warm_start(None, system, tube, steps, blend=tau)
     np.testing.assert_allclose(g[0], x0, atol=1e-12)
-    np.testing.assert_allclose(g[:, 2], 0.3)  # the variables the tube does not name: x0's
+    np.testing.assert_allclose(g[:, 2], plain[:, 2])
     p = g[1:, :2]
     if shape == "rect":
         inset = plan.BLEND_INSET * (b - a)[1:]

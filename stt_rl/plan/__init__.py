@@ -36,6 +36,7 @@ from stt_rl.xla import on_host
 
 from . import room
 from .dwell import plan_with_dwell, robustness_on
+from .replan import replan_from_worst
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import _TEMPORAL, PlanSettings, Programs, Reference, plan_reference
@@ -43,7 +44,7 @@ from .system import System, input_ratio, system_of
 from .tracker import Judge, retrack, tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
-           "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell"]
+           "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell", "replan_from_worst"]
 
 
 WARM_START_NODES = 1500
@@ -111,8 +112,9 @@ BLEND_INSET = 0.1
 
 
 def warm_start(spec, system: System, tube, steps: int, blend: float = 0.0) -> np.ndarray:
-    """[steps+1, n]: the MILP tube's centre in its variables, the initial set's centre in the
-    others (a state path, not a trajectory: the planner makes it one). With ``blend`` > 0
+    """[steps+1, n]: the reference's start (``system.x0``), then the MILP tube's centre in its
+    variables and the initial set's centre in the others (a state path, not a trajectory: the
+    planner makes it one). With ``blend`` > 0
     (seconds) the path starts at the initial state and approaches the centre as a first-order
     lag of that time constant, clipped to within ``BLEND_INSET`` of the tube's boundary, so it
     stays in the MILP's certified tube (``PlanSettings.blend``)."""
@@ -120,7 +122,7 @@ def warm_start(spec, system: System, tube, steps: int, blend: float = 0.0) -> np
     t = np.arange(steps + 1) * system.dt
     a, b = tube.at_np(t)
     centre = 0.5 * (a + b) if tube.shape == "rect" else a
-    guess = np.tile(system.x0, (steps + 1, 1)).astype(np.float64)
+    guess = np.tile(0.5 * (system.init_lo + system.init_hi), (steps + 1, 1)).astype(np.float64)
     k = np.asarray([names.index(v) for v in tube.variables], int)
     guess[:, k] = centre
     guess[0] = system.x0
@@ -175,7 +177,7 @@ def _culprits(spec, ref: Reference, until: str) -> list[tuple[str, tuple[float, 
 
 def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
               until: str = "paper", margin_share: float = 0.3, milp: dict | None = None,
-              widen: bool = False, reference: Reference | None = None):
+              widen: bool = False, reference: Reference | None = None, start=None):
     """A tube for ``spec`` that ``env`` (a bare ``envs.dynamics(...)`` env, or anything with
     ``flow`` or the pipeline methods, ``state_names``, ``dt``, ``input_set``) can track within
     ``settings.input_fraction`` of its input set. ``shape``: "rect" or "ball"; ``variables``:
@@ -185,10 +187,12 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
     reference. Raises ``PlanInfeasibleError`` when no plan satisfies the spec, and the MILP's
     errors (``TubeInfeasibleError``...) when the spec is infeasible even without dynamics.
     ``reference``: a reference planned already (for a stronger spec: ``plan_with_dwell``), used
-    as it is -- no MILP, no planning -- when it satisfies ``spec`` (with ``variables``, the tube's)."""
+    as it is -- no MILP, no planning -- when it satisfies ``spec`` (with ``variables``, the tube's).
+    ``start``: the state [n] the reference starts from, in the initial set (default: its centre;
+    ``replan_from_worst`` plans from the tracker's worst start)."""
     with on_host():  # the planner's programs: tiny sequential work (stt_rl.xla.on_host)
         tube = _plan_tube(spec, env, shape=shape, variables=variables, settings=settings, until=until,
-                          margin_share=margin_share, milp=milp, widen=widen, reference=reference)
+                          margin_share=margin_share, milp=milp, widen=widen, reference=reference, start=start)
     return host_tube(tube)
 
 
@@ -214,9 +218,15 @@ def _plan_tube(spec, env, **kw):
 
 
 def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None,
-                     pending):
+                     start=None, pending):
     t_start = time.perf_counter()
     system = system_of(env, spec, input_fraction=settings.input_fraction)
+    if start is not None:
+        start = np.asarray(start, np.float32).reshape(-1)
+        if start.shape != (system.n,) or not np.all((start >= system.init_lo) & (start <= system.init_hi)):
+            raise ValueError(f"start {start.tolist()} is not a state in the initial set "
+                             f"[{system.init_lo.tolist()}, {system.init_hi.tolist()}] of {tuple(system.state_names)}")
+        system = system._replace(start=start)
     dt = system.dt
     steps = int(round(float(spec.horizon) / dt))
     kw = dict(milp or {})

@@ -88,6 +88,14 @@ class PlanSettings:
     track_iterations: int = 30
     """Gauss-Newton iLQR iterations that track the warm start first; when that already
     satisfies the spec, MPPI is skipped (0: always sample)."""
+    replan: int = 2
+    """Where the chosen tracker's closed loops miss the spec from some start of the initial set,
+    the reference is planned again from the worst of them, up to this many times, and the
+    reference whose tracker keeps the larger worst case is kept (``plan.plan_tube``). On an
+    unstable system a reference from the centre leaves its tracker too little input to catch
+    the set's far corner (held-out ``cp_recover_tilt``: a pole leaning 0.3-0.5 rad and falling at
+    up to 0.5 rad/s, the worst start -395 from the centre's reference, +0.098 from that
+    corner's); easier starts converge onto the harder one's plan."""
     blend: float = 0.5
     """Time constant (seconds) with which the warm start's path leaves the initial state for the
     MILP tube's centre, kept inside the tube (``plan.warm_start``; 0: the centre itself). The
@@ -228,7 +236,6 @@ class Programs:
         ul = system.input_scale()
         H = _steps(st.window, dt, 10)
         Rs = min(_steps(st.stride, dt, 1), H)
-        x0 = system.x0.astype(np.float32)
         self.its = its = max(st.refine_iterations, st.track_iterations, 1)
 
         def effort(Z):
@@ -283,10 +290,12 @@ class Programs:
 
         def sampler(H, restarts):
             def sample(seed, g, rs, pull_w):
-                """Stage 1: receding-horizon MPPI over windows of H steps, ``restarts`` runs at once."""
+                """Stage 1: receding-horizon MPPI over windows of H steps, ``restarts`` runs at once,
+                from g's first state (the reference's start: an argument, so one program serves
+                every start)."""
                 keys = jax.random.split(jax.random.PRNGKey(seed), restarts)
                 return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g, rs, pull_w, H),
-                                                 system, x0, T, window=H, stride=Rs, samples=st.samples,
+                                                 system, g[0], T, window=H, stride=Rs, samples=st.samples,
                                                  iterations=st.mppi_iterations, noise=st.noise, key=key))(keys)
             return sample
 

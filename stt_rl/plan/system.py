@@ -32,6 +32,7 @@ class System(NamedTuple):
     init_hi: np.ndarray
     track_step: Callable | None = None    # the model the tracker is built on, if not ``step``
     track_inputs: Callable | None = None  # (states [T+1, n], inputs [T, m]) -> its commands
+    start: np.ndarray | None = None       # where the reference starts, if not the box's centre
 
     @property
     def n(self) -> int:
@@ -43,7 +44,10 @@ class System(NamedTuple):
 
     @property
     def x0(self) -> np.ndarray:
-        """The centre of the initial box: where the reference starts."""
+        """Where the reference starts: ``start`` where set (the re-plan from the worst start,
+        ``plan.plan_tube``), else the centre of the initial box."""
+        if self.start is not None:
+            return np.asarray(self.start, np.float32)
         return 0.5 * (self.init_lo + self.init_hi)
 
     def bounded(self, z, fraction: float | None = None):

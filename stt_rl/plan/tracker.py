@@ -162,7 +162,8 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     own gains first, then the order of ``weighings``, then the scale nearest 1), and a report:
     {"scale", "gains" (the family: "planner" or a weighing's name), "starts", "worst": {label:
     worst robustness}, "satisfied": {label: share of the runs that satisfy}}, labels "c" for its
-    own gains and "name c" for a weighing's. ``judge``: the program for these settings, perhaps
+    own gains and "name c" for a weighing's, "chosen_worst" (the kept tracker's worst) and
+    "worst_start" (the start it was found from). ``judge``: the program for these settings, perhaps
     compiled already (``Judge``); made here when None or for another system."""
     T = np.asarray(ref.inputs).shape[0]
     if judge is None or judge.system is not system or judge.steps != T:
@@ -184,7 +185,10 @@ def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, see
     c = float(scales[pick])
     label = lambda j, s: f"{s:g}" if j == 0 else f"{fam_names[j]} {s:g}"  # noqa: E731
     every = [(j, i, s) for j in range(len(fam_names)) for i, s in enumerate(scales)]
+    worst_run = int(np.argmin(rho[fam, pick]))
     report = {"scale": c, "gains": fam_names[fam], "starts": int(rho.shape[-1]),
+              "chosen_worst": float(worst[fam, pick]),
+              "worst_start": [float(v) for v in judge.x0s[worst_run]],
               "worst": {label(j, s): float(worst[j, i]) for j, i, s in every},
               "satisfied": {label(j, s): float(np.mean(rho[j, i] > 0)) for j, i, s in every}}
     if c == 1.0 and fam == 0:
