@@ -2,6 +2,7 @@
 
     python benchmarks/tracker_alone.py --configs benchmarks/spec_suite/specs/cartpole_upright_either_side.toml
     python benchmarks/tracker_alone.py --suite --out benchmarks/results/tracker_alone_cpu.json
+    python benchmarks/tracker_alone.py --suite --heldout --minimal --plan blend=0 --jobs 8 --out OUT.json
 
 For each config (a minimal training config: the tube is planned as a training run plans it), the
 evaluation env with ``aids.reference_feedback`` on is rolled out with a zero action (u = the TVLQR
@@ -9,6 +10,11 @@ u*(t) - K(t)(x - x*(t)) along the reference, saturated onto the input set) from 
 initial states of the spec's initial set, and the STL monitor judges each rollout. Also the share
 of rollouts that stay in the tube throughout. This is where a policy trained with
 ``aids.reference_feedback`` starts from (README, "Dynamics-aware tubes").
+
+``--plan KEY=VALUE`` overrides a field of the planner's ``PlanSettings`` (``blend=0``: the warm
+start before the blend; ``replan=0``: no re-plan from the worst start), to compare the planner
+with and without a stage on many specs. ``--jobs N`` runs N configs at a time, each in its own
+process (a GPU host's many cores; the planner runs on the CPU).
 """
 from __future__ import annotations
 
@@ -27,13 +33,35 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from stt_rl import plan as plan_mod  # noqa: E402
 from stt_rl import stl  # noqa: E402
 from stt_rl import task as task_mod  # noqa: E402
 from stt_rl.evaluator import rollout, tube_inside  # noqa: E402
 
 
-def tracker_alone(config: str, episodes: int = 1000, seed: int = 0) -> dict:
-    """Satisfaction and tube-keeping of the zero action under the reference's tracker for `config`."""
+def _plan_overrides(items) -> dict:
+    """{field: value} of the ``--plan KEY=VALUE`` options, typed as the PlanSettings field."""
+    fields = {f.name: f for f in dataclasses.fields(plan_mod.PlanSettings)}
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in fields:
+            raise SystemExit(f"--plan {item!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        default = getattr(plan_mod.PlanSettings(), key)
+        out[key] = type(default)(float(value)) if isinstance(default, (int, float)) else value
+    return out
+
+
+def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict | None = None) -> dict:
+    """Satisfaction and tube-keeping of the zero action under the reference's tracker for `config`;
+    ``plan``: PlanSettings fields to override for its tube."""
+    if plan:
+        made = plan_mod.PlanSettings
+        plan_mod.PlanSettings = lambda **kw: made(**{**kw, **plan})  # what task._planned_tube calls
+        try:
+            return tracker_alone(config, episodes, seed)
+        finally:
+            plan_mod.PlanSettings = made
     with tempfile.TemporaryDirectory() as d:
         cfg = task_mod.load_config(config, [f"run.out_dir={d}/run"])
         t0 = time.perf_counter()
@@ -57,7 +85,11 @@ def tracker_alone(config: str, episodes: int = 1000, seed: int = 0) -> dict:
     rho = np.asarray(stl.robustness(spec.formula, signal, float(env.dt), variables=tuple(spec.variables),
                                     until=cfg.spec.until))
     inside = np.asarray(tube_inside(tube, jnp.asarray(xs), jnp.arange(T + 1) * np.float32(env.dt), names))
+    tracking = tube.meta["reference"].get("tracker") or {}
     return {"config": config, "tube_time_s": t_tube, "episodes": episodes, "seed": seed,
+            "judged_worst": tracking.get("chosen_worst"),
+            "replanned_from": (tube.meta.get("plan") or {}).get("replanned_from", []),
+            "certified_margin": float(tube.margin),
             "satisfaction": float(np.mean(rho > 0)), "robustness_min": float(rho.min()),
             "robustness_median": float(np.median(rho)), "in_tube_throughout": float(np.mean(inside.all(1))),
             "in_tube_share_of_time": float(inside.mean()),
@@ -68,20 +100,31 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--configs", default="", help="comma-separated training configs")
     p.add_argument("--suite", action="store_true", help="every spec of benchmarks/spec_suite/specs")
+    p.add_argument("--heldout", action="store_true", help="every feasible held-out spec (benchmarks/spec_suite/heldout)")
+    p.add_argument("--minimal", action="store_true", help="experiments/minimal/*.toml and experiments/quickstart.toml")
+    p.add_argument("--plan", action="append", default=[], metavar="KEY=VALUE",
+                   help="a PlanSettings field for every tube (repeatable)")
+    p.add_argument("--jobs", type=int, default=1, help="configs at a time, each in its own process")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="results JSON")
     a = p.parse_args(argv)
     configs = [c for c in a.configs.split(",") if c]
-    if a.suite:
-        d = os.path.join(ROOT, "benchmarks", "spec_suite", "specs")
-        configs += sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".toml"))
+    for flag, where in ((a.suite, ("benchmarks", "spec_suite", "specs")),
+                        (a.heldout, ("benchmarks", "spec_suite", "heldout")), (a.minimal, ("experiments", "minimal"))):
+        if flag:
+            d = os.path.join(ROOT, *where)
+            configs += sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".toml"))
+    if a.minimal:
+        configs.append(os.path.join(ROOT, "experiments", "quickstart.toml"))
     if not configs:
-        p.error("give --configs or --suite")
-    rows = []
-    for c in configs:
-        r = tracker_alone(c, a.episodes, a.seed)
+        p.error("give --configs, --suite, --heldout or --minimal")
+    plan = _plan_overrides(a.plan)
+    rows = _in_processes(configs, a) if a.jobs > 1 and len(configs) > 1 else []
+    for c in configs if not rows else ():
+        r = tracker_alone(c, a.episodes, a.seed, plan)
         rows.append(r)
+    for c, r in zip(configs, rows):
         name = os.path.splitext(os.path.basename(c))[0]
         if r.get("tracker", 1) is None:
             print(f"{name}: {r['why']}", flush=True)
@@ -90,12 +133,39 @@ def main(argv=None) -> int:
                   f"(robustness min {r['robustness_min']:.3g}), in the tube throughout "
                   f"{100 * r['in_tube_throughout']:.1f}%; tube {r['tube_time_s']:.1f} s", flush=True)
     if a.out:
-        doc = {"machine": {"devices": [str(d) for d in jax.devices()], "cpus": os.cpu_count()},
+        doc = {"command": " ".join(["python", "benchmarks/tracker_alone.py", *(argv if argv is not None else sys.argv[1:])]),
+               "plan": plan, "machine": {"devices": [str(d) for d in jax.devices()], "cpus": os.cpu_count()},
                "jax": jax.__version__, "rows": rows}
         with open(a.out, "w") as f:
             json.dump(doc, f, indent=1)
         print(f"wrote {a.out}")
     return 0
+
+
+def _in_processes(configs, a) -> list:
+    """The rows of ``configs``, ``a.jobs`` at a time, each config in a process of its own (this
+    script with ``--configs`` that one and ``--out`` a temporary file), in the order given."""
+    import subprocess
+    with tempfile.TemporaryDirectory() as d:
+        outs = [os.path.join(d, f"{i}.json") for i in range(len(configs))]
+        pending = list(zip(configs, outs))
+        running: list = []
+        while pending or running:
+            while pending and len(running) < a.jobs:
+                c, o = pending.pop(0)
+                cmd = [sys.executable, os.path.abspath(__file__), "--configs", c, "--out", o,
+                       "--episodes", str(a.episodes), "--seed", str(a.seed), *(f"--plan={x}" for x in a.plan)]
+                running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            time.sleep(0.2)
+            running = [r for r in running if r.poll() is None]
+        rows = []
+        for c, o in zip(configs, outs):
+            try:
+                with open(o) as f:
+                    rows.append(json.load(f)["rows"][0])
+            except (OSError, ValueError, KeyError, IndexError):
+                rows.append({"config": c, "tracker": None, "why": "its process failed (no result)"})
+        return rows
 
 
 if __name__ == "__main__":

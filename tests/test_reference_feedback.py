@@ -151,6 +151,22 @@ def test_the_tracker_alone_benchmark():
     assert e.value.code == 2
 
 
+def test_the_tracker_alone_benchmarks_planner_overrides():
+    """--plan KEY=VALUE: typed as the PlanSettings field, an unknown key names the valid ones, and
+    the override holds for that tube only (PlanSettings is restored after it)."""
+    from benchmarks.tracker_alone import _plan_overrides, tracker_alone
+    from stt_rl import plan as plan_mod
+
+    assert _plan_overrides(["blend=0", "replan=1"]) == {"blend": 0.0, "replan": 1}
+    assert isinstance(_plan_overrides(["replan=1"])["replan"], int)
+    with pytest.raises(SystemExit, match="blend"):
+        _plan_overrides(["blnd=0"])
+    made = plan_mod.PlanSettings
+    r = tracker_alone(QUICKSTART, episodes=16, plan={"blend": 0.0})
+    assert plan_mod.PlanSettings is made and r["episodes"] == 16 and r["reference_robustness"] > 0
+    assert r["replanned_from"] == [] and r["judged_worst"] > 0
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from(["box", "ball"]), st.integers(-2, 6))
 def test_the_exported_policys_feedback_is_the_envs(seed, kind, step):

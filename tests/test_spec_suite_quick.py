@@ -48,7 +48,8 @@ def test_config_is_minimal_and_parses(name):
     assert doc["run"]["out_dir"] == f"runs/spec_suite/{name}" and doc["run"]["stop_at_satisfaction"] is True
     cfg = config_mod.load(str(suite.SPECS_DIR / f"{name}.toml"))
     assert cfg.env.name == doc["env"]["name"]
-    spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
+    assert doc["spec"].get("until", "paper") in ("paper", "standard")
+    spec = stl.spec_from_dict({k: v for k, v in doc["spec"].items() if k != "until"}, text=doc["spec"]["formula"])
     assert spec.formula.horizon <= spec.horizon <= 60.0
     assert set(spec.initial) == set(spec.variables)  # every start state is bounded
     with open(suite.SPECS_DIR / f"{name}.toml") as f:
@@ -207,11 +208,12 @@ def test_partial_results_survive_a_stopped_suite(tmp_path, monkeypatch):
 HELDOUT = suite.SPECS_DIR.parent / "heldout"
 
 
-@pytest.mark.parametrize("path", sorted(HELDOUT.glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(HELDOUT.rglob("*.toml")), ids=lambda p: p.stem)
 def test_heldout_configs_are_minimal_and_parse(path):
-    """The held-out specs (benchmarks/spec_suite/heldout): a new user's minimal configs, with
-    nothing but the env's name, the spec, the tube's shape and out_dir (and, for the specs on a
-    changed system, that system's own parameters: [env] overrides)."""
+    """The held-out specs (benchmarks/spec_suite/heldout, and heldout/infeasible): a new user's
+    minimal configs, with nothing but the env's name, the spec (its until semantics included),
+    the tube's shape and out_dir (and, for the specs on a changed system, that system's own
+    parameters: [env] overrides)."""
     from stt_rl import config as config_mod
     from stt_rl import stl
 
@@ -223,7 +225,8 @@ def test_heldout_configs_are_minimal_and_parse(path):
     # overrides change the system's model parameters only, never the spec's horizon or initial set
     assert not set(doc["env"].get("overrides", {})) & {"horizon", "initial", "dt"}
     assert config_mod.load(str(path)).env.name == doc["env"]["name"]
-    spec = stl.spec_from_dict(doc["spec"], text=doc["spec"]["formula"])
+    assert doc["spec"].get("until", "paper") in ("paper", "standard")
+    spec = stl.spec_from_dict({k: v for k, v in doc["spec"].items() if k != "until"}, text=doc["spec"]["formula"])
     assert spec.formula.horizon <= spec.horizon
     # an initial set over every variable, or none (the env's own: tb_errands_default_start)
     assert set(spec.initial) in (set(spec.variables), set())
