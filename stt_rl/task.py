@@ -23,7 +23,6 @@ the baselines, the report and the benchmarks all build their runs here.
 """
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
@@ -311,16 +310,8 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
 
     seconds = float(env_cfg.dt) if cfg.tube.dwell is None else float(cfg.tube.dwell)
     slack = DWELL_SLACK if cfg.tube.dwell_slack is None else float(cfg.tube.dwell_slack)
-
-    def plan_from(start=None):
-        """The whole plan (the dwell's attempt first, where tube.dwell > 0), the reference from
-        ``start`` (None: the initial set's centre)."""
-        at = functools.partial(plan_for, start=start)
-        if seconds <= 0:
-            return at(spec)
-        return plan.plan_with_dwell(at, spec, seconds, slack, float(env_cfg.dt), until)
-
-    return plan.replan_from_worst(plan_from, plan_from(), settings.replan)
+    return plan.plan_whole(plan_for, spec, dwell=seconds, slack=slack, dt=float(env_cfg.dt), until=until,
+                           times=settings.replan)
 
 
 def run_record(cfg: Config, spec, env_dt: float) -> dict:

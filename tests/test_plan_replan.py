@@ -59,6 +59,19 @@ def test_a_plan_that_fails_from_the_worst_start_keeps_the_tube_before_it():
     assert "failed too" in notes[0] and "no plan within 85%" in notes[0]
 
 
+def test_the_whole_plan_from_the_centre_then_from_the_worst_start():
+    """plan_whole (dwell 0: the spec itself): the first plan from the centre (start None), the
+    second from its tracker's worst start, with the same spec."""
+    seen = []
+
+    def plan_for(s, reference=None, variables=None, start=None):
+        seen.append((s, start))
+        return _Tube(-1.0, start=(7.0, 8.0)) if start is None else _Tube(0.2)
+    out = plan.plan_whole(plan_for, "spec", dwell=0.0, slack=0.5, dt=0.1, times=2)
+    assert seen == [("spec", None), ("spec", [7.0, 8.0])]
+    assert tracker_worst(out)[0] == 0.2 and out.meta["plan"]["replanned_from"] == [[7.0, 8.0]]
+
+
 def test_a_tube_without_a_tracker_report_is_kept():
     t = _Tube(0.0)
     t.meta = {}

@@ -36,15 +36,16 @@ from stt_rl.xla import on_host
 
 from . import room
 from .dwell import plan_with_dwell, robustness_on
-from .replan import replan_from_worst
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
 from .reference import _TEMPORAL, PlanSettings, Programs, Reference, plan_reference
+from .replan import plan_whole, replan_from_worst
 from .system import System, input_ratio, system_of
 from .tracker import Judge, retrack, tune_gains
 
 __all__ = ["plan_tube", "plan_reference", "tube_around", "system_of", "PlanSettings", "Reference",
-           "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell", "replan_from_worst"]
+           "System", "PlanInfeasibleError", "warm_start", "plan_with_dwell", "replan_from_worst",
+           "plan_whole"]
 
 
 WARM_START_NODES = 1500
@@ -114,10 +115,10 @@ BLEND_INSET = 0.1
 def warm_start(spec, system: System, tube, steps: int, blend: float = 0.0) -> np.ndarray:
     """[steps+1, n]: the reference's start (``system.x0``), then the MILP tube's centre in its
     variables and the initial set's centre in the others (a state path, not a trajectory: the
-    planner makes it one). With ``blend`` > 0
-    (seconds) the path starts at the initial state and approaches the centre as a first-order
-    lag of that time constant, clipped to within ``BLEND_INSET`` of the tube's boundary, so it
-    stays in the MILP's certified tube (``PlanSettings.blend``)."""
+    planner makes it one). With ``blend`` > 0 (seconds) the path in the tube's variables leaves
+    the start as a first-order lag of that time constant towards the centre, clipped to within
+    ``BLEND_INSET`` of the tube's boundary, so it stays in the MILP's certified tube
+    (``PlanSettings.blend``)."""
     names = tuple(system.state_names)
     t = np.arange(steps + 1) * system.dt
     a, b = tube.at_np(t)

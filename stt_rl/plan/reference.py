@@ -89,20 +89,11 @@ class PlanSettings:
     """Gauss-Newton iLQR iterations that track the warm start first; when that already
     satisfies the spec, MPPI is skipped (0: always sample)."""
     replan: int = 2
-    """Where the chosen tracker's closed loops miss the spec from some start of the initial set,
-    the reference is planned again from the worst of them, up to this many times, and the
-    reference whose tracker keeps the larger worst case is kept (``plan.plan_tube``). On an
-    unstable system a reference from the centre leaves its tracker too little input to catch
-    the set's far corner (held-out ``cp_recover_tilt``: a pole leaning 0.3-0.5 rad and falling at
-    up to 0.5 rad/s, the worst start -395 from the centre's reference, +0.098 from that
-    corner's); easier starts converge onto the harder one's plan."""
+    """Re-plans from the tracker's worst start where it misses the spec from some start of the
+    initial set (``plan.replan_from_worst``; 0: none)."""
     blend: float = 0.5
     """Time constant (seconds) with which the warm start's path leaves the initial state for the
-    MILP tube's centre, kept inside the tube (``plan.warm_start``; 0: the centre itself). The
-    MILP's tube holds the whole initial set at t = 0, so its centre may lie metres from the
-    initial state one step later; a reference that leaps there (held-out ``tb_xy_only``: 3 m in
-    0.1 s at full speed, the heading free within 45 degrees) leaves no tracker of the four
-    families able to catch starts away from it (the worst -0.034 against +0.498 blended)."""
+    MILP tube's centre, inside the tube (``plan.warm_start``; 0: the centre itself)."""
     join_smooth: float = 1.0
     """The joined plans track the warm start smoothed by two moving averages of this many
     seconds (the MILP's path turns at once; a pole tracking a turn that sharp tilts far)."""
@@ -291,8 +282,7 @@ class Programs:
         def sampler(H, restarts):
             def sample(seed, g, rs, pull_w):
                 """Stage 1: receding-horizon MPPI over windows of H steps, ``restarts`` runs at once,
-                from g's first state (the reference's start: an argument, so one program serves
-                every start)."""
+                from g's first state (the reference's start, an argument)."""
                 keys = jax.random.split(jax.random.PRNGKey(seed), restarts)
                 return jax.vmap(lambda key: mppi(lambda X, Z, known: window_objective(X, Z, known, g, rs, pull_w, H),
                                                  system, g[0], T, window=H, stride=Rs, samples=st.samples,

@@ -1,6 +1,7 @@
 """The reference planned again from the tracker's worst start.
 
     tube = replan_from_worst(plan_from, tube, times=2)
+    tube = plan_whole(plan_for, spec, dwell=0.1, slack=0.5, dt=0.1, times=2)
 
 One reference serves every start of the initial set: its tracker (``tracker.tune_gains``) pulls
 each closed loop onto it. On an unstable system with a wide initial set, a reference planned
@@ -13,14 +14,16 @@ made again from the worst of them, and the tube whose tracker keeps the larger w
 """
 from __future__ import annotations
 
+import functools
 import sys
 from typing import Callable
 
 from stt_rl.tubes.errors import TubeInfeasibleError, TubeTimeoutError
 
+from .dwell import plan_with_dwell
 from .errors import PlanInfeasibleError
 
-__all__ = ["replan_from_worst", "tracker_worst"]
+__all__ = ["replan_from_worst", "tracker_worst", "plan_whole"]
 
 
 def tracker_worst(tube) -> tuple[float, list | None]:
@@ -67,3 +70,15 @@ def replan_from_worst(plan_from: Callable, tube, times: int = 2, note=None):
         meta["plan"] = dict(meta.get("plan") or {}, replanned_from=starts)
         tube = tube.with_margin(tube.margin, meta)
     return tube
+
+
+def plan_whole(plan_for: Callable, spec, *, dwell: float, slack: float, dt: float, until: str = "paper",
+               times: int = 2):
+    """The whole plan of a training run: ``plan_with_dwell`` (where ``dwell`` > 0 seconds; else
+    ``plan_for(spec)``) from the initial set's centre, then ``replan_from_worst`` up to ``times``
+    times. ``plan_for(spec, reference=None, variables=None, start=None)``: one ``plan_tube``."""
+    def plan_from(start=None):
+        at = functools.partial(plan_for, start=start)
+        return at(spec) if dwell <= 0 else plan_with_dwell(at, spec, dwell, slack, dt, until)
+
+    return replan_from_worst(plan_from, plan_from(), times)
