@@ -120,10 +120,10 @@ def main(argv=None) -> int:
     if not configs:
         p.error("give --configs, --suite, --heldout or --minimal")
     plan = _plan_overrides(a.plan)
-    rows = _in_processes(configs, a) if a.jobs > 1 and len(configs) > 1 else []
-    for c in configs if not rows else ():
-        r = tracker_alone(c, a.episodes, a.seed, plan)
-        rows.append(r)
+    if a.jobs > 1 and len(configs) > 1:
+        rows = _in_processes(configs, a)
+    else:
+        rows = [tracker_alone(c, a.episodes, a.seed, plan) for c in configs]
     for c, r in zip(configs, rows):
         name = os.path.splitext(os.path.basename(c))[0]
         if r.get("tracker", 1) is None:

@@ -49,17 +49,15 @@ def replan_from_worst(plan_from: Callable, tube, times: int = 2, note=None):
         worst, start = tracker_worst(tube)
         if worst > 0 or start is None:
             break
-        shown = "(" + ", ".join(f"{v:.4g}" for v in start) + ")"
+        head = ("note: the reference's tracker misses the spec from a start of the initial set (worst "
+                f"robustness {worst:.4g} from (" + ", ".join(f"{v:.4g}" for v in start) + "))")
         try:
             alt = plan_from(start)
         except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
-            say(f"note: the reference's tracker misses the spec from a start of the initial set (worst "
-                f"robustness {worst:.4g} from {shown}); a plan from that start failed too "
-                f"({str(e).splitlines()[0]})")
+            say(f"{head}; a plan from that start failed too ({str(e).splitlines()[0]})")
             break
         alt_worst, _ = tracker_worst(alt)
-        say(f"note: the reference's tracker misses the spec from a start of the initial set (worst "
-            f"robustness {worst:.4g} from {shown}); planned again from that start: worst {alt_worst:.4g}"
+        say(f"{head}; planned again from that start: worst {alt_worst:.4g}"
             + ("" if alt_worst > worst else ", not kept"))
         if not alt_worst > worst:
             break
