@@ -208,6 +208,10 @@ class SACConfig:
     aids.reference_feedback (the first evaluation judges the tracker itself), else 0."""
     actor_zero_init: Optional[bool] = None
     """The actor's mean head starts at zero (a zero first action). Default: aids.reference_feedback."""
+    reward_normalize: Optional[bool] = None
+    """The updates learn from the rewards times 1 / mean |r| of the warm-up's transitions (fixed at
+    the first update; logged as reward_scale): SAC's temperature and learning rate then meet
+    rewards of about unit size whatever the tube's width. Default: aids.reference_feedback."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True

@@ -167,7 +167,8 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
     run = dataclasses.replace(run, total_steps=pick(run.total_steps, total), eval_every=pick(run.eval_every, every))
     residual = bool(a.reference_feedback)
     sc = dataclasses.replace(sc, actor_starts=pick(sc.actor_starts, int(run.eval_every) if residual else 0),
-                             actor_zero_init=pick(sc.actor_zero_init, residual))
+                             actor_zero_init=pick(sc.actor_zero_init, residual),
+                             reward_normalize=pick(sc.reward_normalize, residual))
     sc = dataclasses.replace(sc, gamma=gamma,
                              obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),
                              obs_scale=pick(sc.obs_scale, tuple(float(v) for v in half)))

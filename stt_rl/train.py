@@ -46,7 +46,7 @@ TIMINGS_FILE = "timings.json"  # the run's phases (stt_rl.timings), written at i
 METRIC_COLUMNS = (
     "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min",
     "eval_tube_fraction", "eval_input_ratio_max", "critic_loss", "actor_loss", "alpha_loss",
-    "alpha", "q_mean", "entropy", "reward_mean", "episode_return", "episodes", "updates",
+    "alpha", "q_mean", "entropy", "reward_mean", "episode_return", "episodes", "updates", "reward_scale",
     "steps_per_s", "updates_per_s", "nonfinite", "eval_nonfinite",
 )
 WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")

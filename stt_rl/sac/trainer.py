@@ -70,6 +70,9 @@ class TrainState(flax.struct.PyTreeNode):
     key: jax.Array
     step: jax.Array  # vectorised env steps taken (transitions = step * num_envs)
     updates: jax.Array  # gradient updates taken
+    # the factor on the rewards the updates learn from: 1 / mean |r| of the warm-up's transitions
+    # with sac.reward_normalize (0 until the first update sets it), else 1
+    reward_scale: jax.Array
 
 
 class Trainer(NamedTuple):
@@ -173,6 +176,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     critic = TwinCritic(tuple(cfg.hidden_sizes), cfg.layer_norm)
     target_entropy = float(-m if cfg.target_entropy is None else cfg.target_entropy)
     start_updates = max(cfg.learning_starts, B)
+    normalize = bool(getattr(cfg, "reward_normalize", None))
     actor_starts = int(getattr(cfg, "actor_starts", None) or 0)
 
     def make_opt():
@@ -218,6 +222,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
             key=k_run,
             step=jnp.zeros((), jnp.int32),
             updates=jnp.zeros((), jnp.int32),
+            reward_scale=jnp.asarray(0.0 if normalize else 1.0, jnp.float32),
         )
 
     def seed_keys(key):
@@ -240,13 +245,21 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     # ------------------------------------------------------------------ one update (local view)
 
     def update(carry, xs):
-        params, data, train_actor = carry
+        params, data, train_actor, scale = carry
         row, col, eps_pi, eps_next = xs
         obs, act, rew, disc, nobs = layout.unpack(rb.gather(data, row, col))
-        batch = Batch(features(obs), act, rew, disc, features(nobs))
+        batch = Batch(features(obs), act, rew * scale, disc, features(nobs))
         params, metrics = sac_update(learner, params, batch, eps_pi, eps_next,
                                      lambda x: lax.pmean(x, AXIS), train_actor)
-        return (params, data, train_actor), metrics
+        return (params, data, train_actor, scale), metrics
+
+    def warmup_scale(buf: rb.Buffer):
+        """1 / mean |r| over the filled rows of every device's buffer shard (1 where that is 0)."""
+        r = jnp.abs(layout.unpack(buf.data)[2])  # [rows, envs here]
+        filled = (jnp.arange(r.shape[0]) < buf.filled)[:, None]
+        total = lax.psum(jnp.sum(jnp.where(filled, r, 0.0)), AXIS)
+        mean = total / jnp.maximum(buf.filled * N, 1).astype(jnp.float32)
+        return jnp.where(mean > 1e-8, 1.0 / jnp.maximum(mean, 1e-8), 1.0).astype(jnp.float32)
 
     def updates_block(ts: TrainState, key):
         k_coord, k_pi, k_next = jax.random.split(key, 3)
@@ -258,7 +271,8 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
                            ts.actor_opt, ts.critic_opt, ts.alpha_opt)
         # sac.actor_starts: the critic learns alone before it (a burn-in); 0: no such phase
         train_actor = True if actor_starts <= 0 else ts.step * N > actor_starts
-        (p, _, _), metrics = lax.scan(update, (params, ts.buffer.data, train_actor), (row, col, eps_pi, eps_next))
+        carry = (params, ts.buffer.data, train_actor, ts.reward_scale)
+        (p, _, _, _), metrics = lax.scan(update, carry, (row, col, eps_pi, eps_next))
         ts = ts.replace(actor_params=p.actor, critic_params=p.critic, target_critic_params=p.target_critic,
                         log_alpha=p.log_alpha, actor_opt=p.actor_opt, critic_opt=p.critic_opt,
                         alpha_opt=p.alpha_opt, updates=ts.updates + G)
@@ -308,6 +322,9 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
             key=key, step=ts.step + 1,
         )
         can_update = buf.filled * N >= start_updates
+        if normalize:  # set once, at the first update, from the warm-up's transitions
+            ts = ts.replace(reward_scale=lax.cond(can_update & (ts.reward_scale <= 0), warmup_scale,
+                                                  lambda b: ts.reward_scale, buf))
         ts, um = lax.cond(can_update, updates_block, skip_updates, ts, k_upd)
         stats = dict(
             reward=lax.pmean(jnp.mean(reward), AXIS),
@@ -329,6 +346,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
         out["nonfinite"] = jnp.sum(st["nonfinite"])  # of those, ended by non-finite states
         out["episode_return"] = jnp.sum(st["return_sum"]) / jnp.maximum(out["episodes"], 1.0)
         out["updates"] = ts.updates.astype(jnp.float32)
+        out["reward_scale"] = ts.reward_scale
         return ts, out
 
     def chunk_local(ts: TrainState):
