@@ -137,6 +137,7 @@ class Checkpointer:
         self.directory = os.path.abspath(os.fspath(directory))
         self.keep = max(int(keep), 1)
         self._pending = False  # a save written in orbax's thread, not yet waited for
+        self._best: float | None = None  # the best score on disk or being written (read at the first save)
         options = ocp.CheckpointManagerOptions(
             enable_async_checkpointing=True,  # written in a thread; see save()
             create=create,
@@ -148,13 +149,22 @@ class Checkpointer:
         with _orbax_warnings_off():  # it reads every step's metadata, a broken one's too
             self.manager = ocp.CheckpointManager(self.directory, options=options)
 
-    def save(self, step: int, state, meta: dict | None = None) -> None:
+    def save(self, step: int, state, meta: dict | None = None, required: bool = True) -> bool:
         """Start writing checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score
         added), after the previous save has finished and been pruned. Returns once `state` is
-        copied: the caller may donate or change its buffers."""
+        copied (the caller may donate or change its buffers): True. With ``required=False`` a save
+        that would wait for the previous one's write, and would not be the new best, is skipped
+        (False): the last checkpoint on disk is then an evaluation older, and training does not
+        stall on the disk (a GPU run's replay buffer outruns it)."""
         meta = dict(meta or {})
         meta["score"] = score(meta)
         meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
+        if self._best is None:
+            best = self.best_step()
+            self._best = -math.inf if best is None else float(self.meta(best).get("score") or -math.inf)
+        if not required and meta["score"] <= self._best and self._pending and self.manager.is_saving_in_progress():
+            return False
+        self._best = max(self._best, meta["score"])
         self.wait()
         # Fresh buffers on the same devices: the next training chunk donates the state's own,
         # and orbax reads them after save() returns.
@@ -166,6 +176,7 @@ class Checkpointer:
             force=True,
         )
         self._pending = True
+        return True
 
     def wait(self) -> None:
         """Wait for the save in progress (if any) to be on disk, then prune (its errors raise here)."""

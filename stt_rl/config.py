@@ -240,7 +240,8 @@ class AidsConfig:
     tube_starts: Optional[float] = None
     """Probability that a training episode starts at a random time t0, inside the tube at t0
     (reference state initialization; ``envs.aids.TubeStarts``), instead of at t = 0 in the initial
-    set. 0 turns it off. Default: 0.9 with a history-free reward (tube, funnel), else 0."""
+    set. 0 turns it off. Default: with a history-free reward (tube, funnel), 0.9, or 0.5 where the
+    policy corrects the reference's tracker (aids.reference_feedback); else 0."""
     tube_starts_shrink: float = 0.5
     """Tube starts are drawn inside the tube shrunk about its centre by this factor, in [0, 1]."""
     tube_starts_rates: bool = False

@@ -2,7 +2,7 @@
 and the env (README, "Defaults"). A minimal config (env name, spec, tube shape, out_dir) trains
 with these:
 
-- aids: tube starts 0.9 (0 with a sparse reward, which judges the whole trajectory), from the
+- aids: tube starts 0.9, 0.5 with the reference's tracker (0 with a sparse reward, which judges the whole trajectory), from the
   planned reference's states where the tube has one; tube features when the policy is time-aware,
   with a (3 dt, 10 dt) lookahead and the reference's input; the policy a correction to the
   reference's TVLQR tracker where the tube carries its gains; training episodes of max(1 s, 30 dt);
@@ -12,6 +12,7 @@ with these:
 - sac.obs_offset / obs_scale: the centre and half-range of the initial set, the tube's bounds and
   the reference;
 - reward.gains: about 1 at the tube's centre (1 / (d x median half-width), 1 / median radius);
+  with the tracker, the updates' rewards normalized by the warm-up's mean |r| (sac.reward_normalize);
 - run.total_steps 2000 x the horizon's steps in [400k, 4M], run.eval_every max(6400, 16 x steps);
 - sac.num_envs, batch_size, updates_per_step, learning_rate, buffer_size, learning_starts: the
   values of the preset (sac.preset, ``PRESETS``), which also scales the budget and spaces the
@@ -149,15 +150,17 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
     has_ref = ref is not None
     a, sc, r, run = cfg.aids, apply_preset(cfg.sac), cfg.reward, cfg.run
     pick = lambda v, d: d if v is None else v  # noqa: E731
-    starts = pick(a.tube_starts, 0.9 if history_free else 0.0)
+    feedback = pick(a.reference_feedback, a.action_repeat == 1 and reference_tracker(tube, names, dt, K) is not None)
+    # with the tracker, where it is already right inside the tube, half the episodes start in the
+    # initial set, whose starts it misses (README, "Defaults")
+    starts = pick(a.tube_starts, (0.5 if feedback else 0.9) if history_free else 0.0)
     features = pick(a.tube_features, bool(sc.time_aware))
     a = dataclasses.replace(
         a, tube_starts=starts, tube_features=features,
         tube_starts_reference=pick(a.tube_starts_reference, has_ref and starts > 0),
         tube_lookahead=pick(a.tube_lookahead, (3 * dt, 10 * dt) if features else ()),
         reference_input=pick(a.reference_input, has_ref and features),
-        reference_feedback=pick(a.reference_feedback, a.action_repeat == 1
-                                and reference_tracker(tube, names, dt, K) is not None),
+        reference_feedback=feedback,
         episode_length=pick(a.episode_length, min(horizon, max(1.0, 30 * dt)) if history_free else 0.0))
     gamma = pick(sc.gamma, default_gamma(dt * a.action_repeat))
     lo, hi, informed = _ranges(spec, tube.variables, names, c, h, ref)

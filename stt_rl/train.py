@@ -7,12 +7,12 @@ The run is assembled by ``stt_rl.task`` (spec, tube, env stack with reward and t
 trainer, evaluator); this module runs it: jitted chunks of ``run.log_every`` env steps (default
 ``run.eval_every``), evaluations, checkpoints and the metrics files. The run directory gets the
 resolved ``config.toml``, ``tube.json`` with ``run.json``, ``metrics.csv``, TensorBoard events
-(``tb/``), orbax checkpoints (the last ``run.keep_checkpoints`` and the best), and at the end
-``eval.json``/``eval.md``/``eval.npz`` and figures from a final evaluation of the best checkpoint.
-
-Resuming restores everything (parameters, optimizer states, buffer, env states, rng keys,
-counters) and truncates ``metrics.csv`` to the checkpoint, so the rows that follow are the same
-as those of an uninterrupted run (up to the wall-clock columns).
+(``tb/``), orbax checkpoints (the last ``run.keep_checkpoints`` evaluations whose save did not
+find the previous one still writing, the best, the run's last), and at the end ``eval.json``/
+``eval.md``/``eval.npz`` and figures from a final evaluation of the best checkpoint. Resuming
+restores everything (parameters, optimizer states, buffer, env states, rng keys, counters) and
+truncates ``metrics.csv`` to the checkpoint, so the rows that follow are the same as those of an
+uninterrupted run (up to the wall-clock columns).
 """
 from __future__ import annotations
 
@@ -38,17 +38,14 @@ from stt_rl.rundir import check_out_dir, resume_state
 from stt_rl.evaluate import EvalSession, OneLineParser, evaluate_run
 from stt_rl.evaluator import TRAJECTORY_KEYS, summarize
 
-__all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS",
-           "TIMINGS_FILE"]
+__all__ = ["train", "main", "check_out_dir", "METRIC_COLUMNS", "SEED_COLUMNS", "WALL_COLUMNS", "TIMINGS_FILE"]
 
 TIMINGS_FILE = "timings.json"  # the run's phases (stt_rl.timings), written at its end
 
 METRIC_COLUMNS = (
-    "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min",
-    "eval_tube_fraction", "eval_input_ratio_max", "critic_loss", "actor_loss", "alpha_loss",
-    "alpha", "q_mean", "entropy", "reward_mean", "episode_return", "episodes", "updates", "reward_scale",
-    "steps_per_s", "updates_per_s", "nonfinite", "eval_nonfinite",
-)
+    "env_steps", "wall_time_s", "eval_satisfaction", "eval_robustness_mean", "eval_robustness_min", "eval_tube_fraction",
+    "eval_input_ratio_max", "critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy", "reward_mean",
+    "episode_return", "episodes", "updates", "reward_scale", "steps_per_s", "updates_per_s", "nonfinite", "eval_nonfinite")
 WALL_COLUMNS = ("wall_time_s", "steps_per_s", "updates_per_s")
 # The run ends with a DivergedError once the NaN guard has ended more than this share of its
 # training episodes (at least MIN_EPISODES of them) or of an evaluation's rollouts.
@@ -199,12 +196,13 @@ def _write_rows(metrics_path: str, seeds_path, row: dict, sums, seed: int) -> No
                             "eval_robustness_min": _fmt(float(sm["robustness_min"]))})
 
 
-def _save(mgr, chunk: int, state, meta: dict, row: dict, cfg, clock) -> None:
-    """Checkpoint `state` at `chunk` with its evaluation in the meta (the best one is chosen by it)."""
+def _save(mgr, chunk: int, state, meta: dict, row: dict, cfg, clock, required: bool = True) -> None:
+    """Checkpoint `state` at `chunk` with its evaluation in the meta (the best is chosen by it); one
+    not `required` (the run's last) is skipped while the last is written, unless it is a new best."""
     meta = dict(meta, eval_satisfaction=row["eval_satisfaction"], eval_robustness_mean=row["eval_robustness_mean"],
                 eval_episodes=cfg.run.eval_episodes, wall_time_s=row["wall_time_s"])
     with clock.phase("checkpoints"):
-        mgr.save(chunk, state, meta)
+        mgr.save(chunk, state, meta, required=required)
 
 
 def write_timings(run_dir: str, clock: timings.PhaseClock) -> dict:
@@ -395,10 +393,11 @@ def train(cfg, run_dir: str, *, resume: bool = False, t_start: float | None = No
             for c in [c for c in (writer, mgr) if c is not None]:
                 c.close()
             raise diverged
-        # The row goes first: a kill between the two leaves a row past the last checkpoint, which
-        # --resume truncates; the other order could lose the checkpoint's own row.
+        # The row goes first: a kill between the two leaves a row past the last checkpoint (--resume
+        # truncates it); the other order could lose the checkpoint's own row. The run's last is kept.
+        last = chunk == total_chunks or (reached and cfg.run.stop_at_satisfaction)
         if is_eval:
-            _save(mgr, chunk, state, meta, row, cfg, clock)
+            _save(mgr, chunk, state, meta, row, cfg, clock, last)
         if cfg.run.progress and lead:
             done_frac = chunk / total_chunks
             rate = (chunk - chunk_start) * per_chunk / max(time.time() - t_run, 1e-9)

@@ -46,3 +46,24 @@ def test_best_checkpoint_survives_a_resume(tmp_path):
     mgr.save(8, state, meta(0.5, -5.0))  # higher satisfaction wins over robustness
     assert sorted(mgr.steps()) == [7, 8] and mgr.best_step() == 8
     mgr.close()
+
+
+def test_a_save_not_required_is_skipped_only_while_one_is_written(tmp_path):
+    """save(required=False) returns False, writing nothing, while the previous save is still in
+    orbax's thread and the new one would not be the best; a new best or a required save waits
+    and is written."""
+    state = {"a": jnp.arange(3, dtype=jnp.float32)}
+    mgr = Checkpointer(tmp_path / "ck", keep=5)
+    assert mgr.save(1, state, meta={"eval_satisfaction": 0.5})
+    busy = mgr.manager.is_saving_in_progress
+    mgr.manager.is_saving_in_progress = lambda: True  # the write of step 1 still going on
+    try:
+        assert not mgr.save(2, state, meta={"eval_satisfaction": 0.4}, required=False)
+        assert mgr.save(3, state, meta={"eval_satisfaction": 0.6}, required=False)  # a new best
+        assert mgr.save(4, state, meta={"eval_satisfaction": 0.1})  # required (the run's last)
+    finally:
+        mgr.manager.is_saving_in_progress = busy
+    assert sorted(mgr.steps()) == [1, 3, 4]  # steps() waits for the write of 4
+    assert mgr.save(5, state, meta={"eval_satisfaction": 0.2}, required=False)  # nothing in flight
+    assert sorted(mgr.steps()) == [1, 3, 4, 5] and mgr.best_step() == 3
+    mgr.close()

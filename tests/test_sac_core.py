@@ -286,3 +286,24 @@ def test_default_gamma_looks_three_seconds_ahead():
 
     assert default_gamma(0.1) == pytest.approx(1 - 0.1 / 3)
     assert default_gamma(0.001) == 0.999 and default_gamma(1.0) == 0.9  # clipped to [0.9, 0.999]
+
+
+def test_reward_normalize_sets_the_scale_once_from_the_warm_up(env):
+    """sac.reward_normalize: at the first update the trainer fixes reward_scale = 1 / mean |r| of
+    the transitions then in the buffer (the warm-up's), and keeps it; off, the scale stays 1."""
+    import dataclasses
+
+    tr = make_train(dataclasses.replace(CFG, reward_normalize=True), env, chunk_iterations=40)
+    state = tr.init(jax.random.PRNGKey(3))
+    assert float(state.reward_scale[0]) == 0.0  # not set before the first update
+    state, m = tr.train_chunk(state)  # 40 x 16 = 640 transitions: the first update at the last
+    layout = rb.Layout(env.observation_size, env.action_size)
+    filled = int(state.buffer.filled[0])
+    r = np.asarray(layout.unpack(state.buffer.data[0, :filled])[2])
+    want = 1.0 / np.mean(np.abs(r))
+    np.testing.assert_allclose(float(state.reward_scale[0]), want, rtol=1e-5)
+    np.testing.assert_allclose(float(m["reward_scale"][0]), want, rtol=1e-5)
+    state, _ = tr.train_chunk(state)  # more data, the same scale
+    np.testing.assert_allclose(float(state.reward_scale[0]), want, rtol=1e-5)
+    off = make_train(CFG, env, chunk_iterations=2).init(jax.random.PRNGKey(3))
+    assert float(off.reward_scale[0]) == 1.0

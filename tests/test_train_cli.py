@@ -226,13 +226,18 @@ def test_evaluate_cli(full_run, tmp_path):
     _, out, _, _ = full_run
     npz = tmp_path / "e.npz"
     cache = tmp_path / "xla"
+    # the oldest checkpoint kept (an evaluation's save may be skipped while the one before writes)
+    from stt_rl.checkpoint import Checkpointer
+    mgr = Checkpointer(out / "checkpoints", create=False)
+    first = int(mgr.meta(min(mgr.steps()))["env_steps"])
+    mgr.close()
     r = subprocess.run([sys.executable, "-m", "stt_rl.evaluate", str(out), "--episodes", "30",
-                        "--out", str(npz), "--checkpoint", "8000", "--no-figures", "--compile-cache", str(cache)],
+                        "--out", str(npz), "--checkpoint", str(first), "--no-figures", "--compile-cache", str(cache)],
                        env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-4000:]
     assert np.load(npz)["states"].shape[0] == 30
     ev = json.loads((out / "eval.json").read_text())
-    assert ev["episodes"] == 30 and ev["checkpoint"] == "8000" and ev["checkpoint_env_steps"] == 8000
+    assert ev["episodes"] == 30 and ev["checkpoint"] == str(first) and ev["checkpoint_env_steps"] == first
     assert any(n.startswith("jit_evaluate") for n in os.listdir(cache))  # the folder of --compile-cache
     r = subprocess.run([sys.executable, "-m", "stt_rl.evaluate", str(out), "--checkpoint", "123"],
                        env=_env(), capture_output=True, text=True, timeout=600)
