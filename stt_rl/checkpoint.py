@@ -25,6 +25,7 @@ import math
 import os
 import shutil
 import sys
+import time
 from typing import Any
 
 import jax
@@ -34,6 +35,10 @@ import orbax.checkpoint as ocp
 from stt_rl.config_io import ConfigError
 
 __all__ = ["Checkpointer", "CheckpointError", "score", "TMP_MARK"]
+
+MAX_SKIP_S = 10.0
+"""A save not required is skipped only while the previous one, begun less than this long ago, is
+still being written: a killed run loses at most about this much training past the write time."""
 
 TMP_MARK = ".orbax-checkpoint-tmp"
 """In the name of orbax's temporary directory of a save in progress (renamed when complete)."""
@@ -138,6 +143,7 @@ class Checkpointer:
         self.keep = max(int(keep), 1)
         self._pending = False  # a save written in orbax's thread, not yet waited for
         self._best: float | None = None  # the best score on disk or being written (read at the first save)
+        self._started = 0.0  # time.monotonic() at the start of the last save
         options = ocp.CheckpointManagerOptions(
             enable_async_checkpointing=True,  # written in a thread; see save()
             create=create,
@@ -153,19 +159,21 @@ class Checkpointer:
         """Start writing checkpoint `step` of `state` (a TrainState) with `meta` (JSON; its score
         added), after the previous save has finished and been pruned. Returns once `state` is
         copied (the caller may donate or change its buffers): True. With ``required=False`` a save
-        that would wait for the previous one's write, and would not be the new best, is skipped
-        (False): the last checkpoint on disk is then an evaluation older, and training does not
-        stall on the disk (a GPU run's replay buffer outruns it)."""
+        that would wait for the previous one's write (begun less than MAX_SKIP_S ago), and would not
+        be the new best, is skipped (False): the last checkpoint on disk is then older, and training
+        does not stall on the disk (a GPU run's replay buffer outruns it)."""
         meta = dict(meta or {})
         meta["score"] = score(meta)
         meta = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in meta.items()}
         if self._best is None:
             best = self.best_step()
             self._best = -math.inf if best is None else float(self.meta(best).get("score") or -math.inf)
-        if not required and meta["score"] <= self._best and self._pending and self.manager.is_saving_in_progress():
+        if (not required and meta["score"] <= self._best and self._pending and self.manager.is_saving_in_progress()
+                and time.monotonic() - self._started < MAX_SKIP_S):
             return False
         self._best = max(self._best, meta["score"])
         self.wait()
+        self._started = time.monotonic()
         # Fresh buffers on the same devices: the next training chunk donates the state's own,
         # and orbax reads them after save() returns.
         snapshot = jax.device_put(_leaves(state)[0], may_alias=False)

@@ -153,9 +153,8 @@ class RewardConfig:
     """"tube" (the paper's STT reward), "funnel" (r = rho(x) - gamma_L(t)) or "sparse"
     (the spec's robustness at the end of the episode, 0 before)."""
     gains: Optional[tuple[float, ...]] = None
-    """Per-dimension tube gains k_i (rect) or the one gain k (ball). Default: from the tube's
-    widths, k_i = 1 / (d median_t h_i(t)) (rect, d dimensions) or 1 / median_t r(t) (ball), so
-    the reward at the tube's centre is 1 whatever the units. [] keeps the environment's (1)."""
+    """Per-dimension tube gains k_i (rect) or the one gain k (ball). Default: k_i = 1 / (d median_t
+    h_i(t)) (rect, d dimensions), 1 / median_t r(t) (ball): 1 at the centre. [] keeps the env's (1)."""
     funnel_gamma0: float = 1.0
     """Funnel: gamma_L(0) = -funnel_gamma0 (how negative robustness may be at t = 0)."""
     funnel_gamma_inf: float = 0.05
@@ -174,9 +173,8 @@ class SACConfig:
     The keys marked (preset) default to the preset's value (``stt_rl.defaults.PRESETS``)."""
 
     preset: str = "auto"
-    """"cpu" (the settings that trained the case studies on a 2-core CPU), "gpu" (one GPU: more
-    envs, a larger batch, a longer budget) or "auto" ("cpu" for now on every backend:
-    ``defaults.AUTO_ON_GPU``). It fills only the keys a config leaves out; the run records it."""
+    """"cpu" (the case studies' 2-core CPU settings), "gpu" (more envs, a larger batch, a longer
+    budget) or "auto" (``defaults.AUTO_ON_GPU``). It fills only the keys a config leaves out."""
     num_envs: Optional[int] = None
     """Parallel environments, stepped together (sharded over devices) (preset)."""
     batch_size: Optional[int] = None
@@ -190,8 +188,8 @@ class SACConfig:
     learning_rate: Optional[float] = None
     """Adam step size for actor, critics and temperature (preset)."""
     gamma: Optional[float] = None
-    """Discount factor per transition. Default: from the time step, 1 - dt' / 3 s (dt' = dt x
-    aids.action_repeat) clipped to [0.9, 0.999]: the agent looks about 3 s ahead whatever dt is."""
+    """Discount per transition. Default: 1 - dt' / 3 s (dt' = dt x aids.action_repeat) clipped to
+    [0.9, 0.999]: the agent looks about 3 s ahead whatever dt is."""
     tau: float = 0.005
     """Polyak rate of the target critics."""
     buffer_size: Optional[int] = None
@@ -203,15 +201,13 @@ class SACConfig:
     init_alpha: float = 1.0
     """Initial temperature."""
     actor_starts: Optional[int] = None
-    """Transitions after which the actor and the temperature first update (the critic learns alone
-    before: a burn-in). 0: from learning_starts. Default: run.eval_every with
-    aids.reference_feedback (the first evaluation judges the tracker itself), else 0."""
+    """Transitions before the actor and the temperature first update (the critic's burn-in); 0: from
+    learning_starts. Default: run.eval_every with aids.reference_feedback, else 0."""
     actor_zero_init: Optional[bool] = None
     """The actor's mean head starts at zero (a zero first action). Default: aids.reference_feedback."""
     reward_normalize: Optional[bool] = None
-    """The updates learn from the rewards times 1 / mean |r| of the warm-up's transitions (fixed at
-    the first update; logged as reward_scale): SAC's temperature and learning rate then meet
-    rewards of about unit size whatever the tube's width. Default: aids.reference_feedback."""
+    """The updates learn from r / mean |r| of the warm-up's transitions, fixed at the first update
+    (reward_scale): unit-size rewards whatever the tube's width. Default: aids.reference_feedback."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True
@@ -238,10 +234,9 @@ class AidsConfig:
     initial set, runs the full horizon at dt, and the STL monitor decides."""
 
     tube_starts: Optional[float] = None
-    """Probability that a training episode starts at a random time t0, inside the tube at t0
-    (reference state initialization; ``envs.aids.TubeStarts``), instead of at t = 0 in the initial
-    set. 0 turns it off. Default: with a history-free reward (tube, funnel), 0.9, or 0.5 where the
-    policy corrects the reference's tracker (aids.reference_feedback); else 0."""
+    """Probability that a training episode starts at a random time t0 inside the tube (``envs.aids.
+    TubeStarts``), not at t = 0 in the initial set; 0: off. Default with a history-free reward (tube,
+    funnel): 0.9, or 0.5 where the policy corrects the tracker (aids.reference_feedback); else 0."""
     tube_starts_shrink: float = 0.5
     """Tube starts are drawn inside the tube shrunk about its centre by this factor, in [0, 1]."""
     tube_starts_rates: bool = False
@@ -296,9 +291,8 @@ class RunConfig:
     """Seed of everything: networks, exploration, env resets, evaluation."""
     eval_every: Optional[int] = None
     """Evaluate (and checkpoint) every this many env steps. Default: max(6400, 16 x the horizon's
-    steps): an evaluation (eval_episodes rollouts of the whole horizon) then costs about a tenth
-    of the training between two of them on a CPU; and at least the sac.preset's eval_vector_steps
-    vector steps (num_envs x aids.action_repeat env steps each) within the budget (cpu: 0)."""
+    steps), an evaluation then costing about a tenth of the training between two on a CPU, and at
+    least the preset's eval_vector_steps vector steps (num_envs x aids.action_repeat env steps)."""
     eval_episodes: int = 1000
     """Deterministic rollouts per evaluation."""
     final_eval_episodes: int = 1000
