@@ -14,7 +14,8 @@ of rollouts that stay in the tube throughout. This is where a policy trained wit
 ``--plan KEY=VALUE`` overrides a field of the planner's ``PlanSettings`` (``blend=0``: the warm
 start before the blend; ``replan=0``: no re-plan from the worst start), to compare the planner
 with and without a stage on many specs. ``--jobs N`` runs N configs at a time, each in its own
-process (a GPU host's many cores; the planner runs on the CPU).
+process (a GPU host's many cores; the planner runs on the CPU). ``--override section.key=value``
+passes a config override to every config (``tube.widen=true``).
 """
 from __future__ import annotations
 
@@ -52,18 +53,20 @@ def _plan_overrides(items) -> dict:
     return out
 
 
-def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict | None = None) -> dict:
+def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict | None = None,
+                  overrides: tuple = ()) -> dict:
     """Satisfaction and tube-keeping of the zero action under the reference's tracker for `config`;
-    ``plan``: PlanSettings fields to override for its tube."""
+    ``plan``: PlanSettings fields to override for its tube; ``overrides``: the config's
+    ``section.key=value`` overrides (``tube.widen=true``)."""
     if plan:
         made = plan_mod.PlanSettings
         plan_mod.PlanSettings = lambda **kw: made(**{**kw, **plan})  # what task._planned_tube calls
         try:
-            return tracker_alone(config, episodes, seed)
+            return tracker_alone(config, episodes, seed, None, overrides)
         finally:
             plan_mod.PlanSettings = made
     with tempfile.TemporaryDirectory() as d:
-        cfg = task_mod.load_config(config, [f"run.out_dir={d}/run"])
+        cfg = task_mod.load_config(config, [f"run.out_dir={d}/run", *overrides])
         t0 = time.perf_counter()
         spec = task_mod.spec_of(cfg)
         env_cfg = task_mod.env_config(cfg, spec)
@@ -104,6 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--minimal", action="store_true", help="experiments/minimal/*.toml and experiments/quickstart.toml")
     p.add_argument("--plan", action="append", default=[], metavar="KEY=VALUE",
                    help="a PlanSettings field for every tube (repeatable)")
+    p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                   help="a config override section.key=value for every config (repeatable)")
     p.add_argument("--jobs", type=int, default=1, help="configs at a time, each in its own process")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
@@ -123,7 +128,7 @@ def main(argv=None) -> int:
     if a.jobs > 1 and len(configs) > 1:
         rows = _in_processes(configs, a)
     else:
-        rows = [tracker_alone(c, a.episodes, a.seed, plan) for c in configs]
+        rows = [tracker_alone(c, a.episodes, a.seed, plan, tuple(a.override)) for c in configs]
     for c, r in zip(configs, rows):
         name = os.path.splitext(os.path.basename(c))[0]
         if r.get("tracker", 1) is None:
@@ -154,7 +159,8 @@ def _in_processes(configs, a) -> list:
             while pending and len(running) < a.jobs:
                 c, o = pending.pop(0)
                 cmd = [sys.executable, os.path.abspath(__file__), "--configs", c, "--out", o,
-                       "--episodes", str(a.episodes), "--seed", str(a.seed), *(f"--plan={x}" for x in a.plan)]
+                       "--episodes", str(a.episodes), "--seed", str(a.seed), *(f"--plan={x}" for x in a.plan),
+                       *(f"--override={x}" for x in a.override)]
                 running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             time.sleep(0.2)
             running = [r for r in running if r.poll() is None]

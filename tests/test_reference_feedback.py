@@ -165,6 +165,9 @@ def test_the_tracker_alone_benchmarks_planner_overrides():
     r = tracker_alone(QUICKSTART, episodes=16, plan={"blend": 0.0})
     assert plan_mod.PlanSettings is made and r["episodes"] == 16 and r["reference_robustness"] > 0
     assert r["replanned_from"] == [] and r["judged_worst"] > 0
+    from stt_rl.config_io import ConfigError
+    with pytest.raises(ConfigError, match="nope"):  # --override reaches the config's loader
+        tracker_alone(QUICKSTART, episodes=4, overrides=("tube.nope=1",))
 
 
 @settings(max_examples=30, deadline=None)
