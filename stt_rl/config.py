@@ -131,10 +131,10 @@ class TubeConfig:
     margin_share: float = 0.3
     """With ``plan``: the planned tube keeps at least this share of the reference's robustness as
     its certified margin (the rest is width)."""
-    widen: bool = False
+    widen: bool = True
     """With ``plan``: let the tube out, time by time, to the room the spec leaves around the
     reference (wide in open space, narrow in a slot; ``stt_rl.plan.room``), certified again. false:
-    one room everywhere, as narrow as the tightest moment."""
+    one room everywhere, as narrow as the tightest moment (a needle of a reward for SAC)."""
     dwell: Optional[float] = None
     """With ``plan``: plan the reference for a stronger spec -- every eventuality F[a,b] phi met
     before the last ``dwell_slack`` share of its window and held ``dwell`` seconds
