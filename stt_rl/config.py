@@ -130,7 +130,7 @@ class TubeConfig:
     feedback)."""
     margin_share: float = 0.3
     """With ``plan``: the planned tube keeps at least this share of the reference's robustness as
-    its certified margin (the rest is width)."""
+    its certified margin, 0.9 of it once widened (the rest is width)."""
     widen: bool = True
     """With ``plan``: let the tube out, time by time, to the room the spec leaves around the
     reference (wide in open space, narrow in a slot; ``stt_rl.plan.room``), certified again. false:

@@ -48,7 +48,9 @@ def test_plan_writes_the_planned_tube_with_its_reference_and_figure(tmp_path, ca
     # version (w3 >= 2 on two samples within [1.5, 1.65] s), certified for the spec itself.
     cfg = _config(tmp_path)
     out, fig = tmp_path / "t.json", tmp_path / "t.png"
-    assert main(["plan", str(cfg), "-o", str(out), "--plot", str(fig), "--set", "margin_share=0.4"]) == 0
+    # widen=false: the tube keeps the whole share (widened, verify certifies >= 0.9 of it)
+    assert main(["plan", str(cfg), "-o", str(out), "--plot", str(fig), "--set", "margin_share=0.4",
+                 "--set", "widen=false"]) == 0
     text = capsys.readouterr().out
     assert "reference: robustness" in text and "peak input" in text and "certified margin" in text
     tube = tubes.load(out)
