@@ -61,15 +61,10 @@ def summarize(run_dir: str, seeds: int) -> dict:
 
 def _one(args) -> None:
     """One run in this process: the patches, then the train CLI."""
-    from stt_rl import plan as plan_mod
     from stt_rl import task as task_mod
-    from benchmarks.tracker_alone import _plan_overrides
+    from benchmarks.tracker_alone import _plan_overrides, planner_overrides
     from envs.aids import Tracker
 
-    plan = _plan_overrides(args.plan)
-    if plan:
-        made = plan_mod.PlanSettings
-        plan_mod.PlanSettings = lambda **kw: made(**{**kw, **plan})  # what task._planned_tube calls
     if args.tracker_gain != 1.0:
         made_tracker = task_mod.reference_tracker
 
@@ -80,8 +75,10 @@ def _one(args) -> None:
         task_mod.reference_tracker = weakened  # what the env stack's ReferenceFeedback gets
     from stt_rl.train import main
     over = [] if args.variant[0] == "-" else shlex.split(args.variant[0])
-    sys.exit(main([args.config[0], f"run.out_dir={args.run_dir}", f"sac.num_seeds={args.seeds}",
-                   "run.progress=false", "run.tensorboard=false", *over]))
+    with planner_overrides(_plan_overrides(args.plan)):
+        rc = main([args.config[0], f"run.out_dir={args.run_dir}", f"sac.num_seeds={args.seeds}",
+                   "run.progress=false", "run.tensorboard=false", *over])
+    sys.exit(rc)
 
 
 def run_pair(i: int, config: str, variant: str, args, work: str) -> dict:

@@ -20,6 +20,7 @@ passes a config override to every config (``tube.widen=true``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -53,18 +54,27 @@ def _plan_overrides(items) -> dict:
     return out
 
 
+@contextlib.contextmanager
+def planner_overrides(plan: dict):
+    """Inside: every tube planned with the PlanSettings fields `plan` overridden (``plan.PlanSettings``
+    replaced, what task._planned_tube constructs; restored after)."""
+    made = plan_mod.PlanSettings
+    if plan:
+        plan_mod.PlanSettings = lambda **kw: made(**{**kw, **plan})
+    try:
+        yield
+    finally:
+        plan_mod.PlanSettings = made
+
+
 def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict | None = None,
                   overrides: tuple = ()) -> dict:
     """Satisfaction and tube-keeping of the zero action under the reference's tracker for `config`;
     ``plan``: PlanSettings fields to override for its tube; ``overrides``: the config's
     ``section.key=value`` overrides (``tube.widen=true``)."""
     if plan:
-        made = plan_mod.PlanSettings
-        plan_mod.PlanSettings = lambda **kw: made(**{**kw, **plan})  # what task._planned_tube calls
-        try:
+        with planner_overrides(plan):
             return tracker_alone(config, episodes, seed, None, overrides)
-        finally:
-            plan_mod.PlanSettings = made
     with tempfile.TemporaryDirectory() as d:
         cfg = task_mod.load_config(config, [f"run.out_dir={d}/run", *overrides])
         t0 = time.perf_counter()
