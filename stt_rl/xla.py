@@ -21,12 +21,18 @@ from __future__ import annotations
 
 import contextlib
 
-__all__ = ["CPU_OPTIONS", "compile_options", "on_host"]
+__all__ = ["CPU_OPTIONS", "NO_FUSION_EMITTERS", "compile_options", "on_host"]
+
+NO_FUSION_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA's CPU backend without its fusion emitters (a kernel per fusion, compiled one by one): the
+planner's iLQR of a turtlebot spec compiled in 1.2 s instead of 2.7-4.4 s (level 0, the idle
+2-core CPU) and ran no slower; the training chunk runs 30% slower so (6.9k -> 4.9k env steps/s,
+the quick start), and keeps them."""
 
 CPU_OPTIONS = {
-    "init": {"xla_backend_optimization_level": 0},
+    "init": {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS},
     "chunk": {"xla_backend_optimization_level": 1},
-    "evaluator": {"xla_backend_optimization_level": 1},
+    "evaluator": {"xla_backend_optimization_level": 1, **NO_FUSION_EMITTERS},
 }
 
 

@@ -237,6 +237,24 @@ def test_short_signal_error_says_how_many():
         robustness(f, X, 0.1, variables=NAMES)
 
 
+@given(f=formulas, dt=ST_DT, extra=st.integers(0, 3), seed=st.integers(0, 2**31 - 1),
+       until=st.sampled_from(["paper", "standard"]))
+def test_numpy_backend_is_the_jax_monitor(f, dt, extra, seed, until):
+    """backend="numpy" (the planner's and tubes.verify's host-side judgements, nothing compiled):
+    the reference semantics, and bit for bit the JAX monitor's values (min, max, negation and the
+    same float32 arithmetic)."""
+    T = samples_needed(f, dt) + extra
+    X = _signal(seed, T, batch=(2,)).astype(np.float32)
+    got = robustness_trace(f, X, dt, variables=NAMES, until=until, backend="numpy")
+    assert isinstance(got, np.ndarray) and got.dtype == np.float32 and got.shape == (2, T)
+    np.testing.assert_allclose(got[0], ref_trace(f, X[0], dt, until), rtol=1e-5, atol=1e-5)
+    jx = np.asarray(robustness_trace(f, X, dt, variables=NAMES, until=until, jit=False))
+    np.testing.assert_array_equal(got, jx)
+    r0 = robustness(f, X.astype(np.float64), dt, variables=NAMES, until=until, backend="numpy")
+    assert r0.dtype == np.float32 and r0.shape == (2,)
+    np.testing.assert_array_equal(r0, got[:, 0])
+
+
 def test_missing_variable_and_bad_args():
     f = var("w") >= 0
     with pytest.raises(ValueError, match="variable\\(s\\) w"):
@@ -247,6 +265,10 @@ def test_missing_variable_and_bad_args():
         robustness(var("x") >= 0, np.zeros((3, 3)), 0.1, variables=NAMES, until="strict")
     with pytest.raises(TypeError, match="variables="):
         robustness(var("x") >= 0, np.zeros((3, 3)), 0.1)
+    with pytest.raises(ValueError, match="backend must be one of"):
+        robustness(var("x") >= 0, np.zeros((3, 3)), 0.1, variables=NAMES, backend="torch")
+    with pytest.raises(ValueError, match="variable\\(s\\) w"):
+        robustness(f, np.zeros((3, 3)), 0.1, variables=NAMES, backend="numpy")
 
 
 def test_batch_jit_vmap_grad():

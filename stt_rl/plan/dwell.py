@@ -147,7 +147,7 @@ def robustness_on(spec, state_names, states, dt: float, until: str = "paper", fo
     names = list(state_names)
     x = np.asarray(states, np.float32)[:, [names.index(v) for v in spec.variables]]
     f = spec.formula if formula is None else formula
-    return float(monitor(f, x, float(dt), variables=tuple(spec.variables), until=until))
+    return float(monitor(f, x, float(dt), variables=tuple(spec.variables), until=until, backend="numpy"))
 
 
 def _timed(tube, t0: float):

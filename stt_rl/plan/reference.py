@@ -46,7 +46,7 @@ from .lqr import FD_STEP, tvlqr
 from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
-from stt_rl.xla import on_host
+from stt_rl.xla import NO_FUSION_EMITTERS, on_host
 
 __all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "nested_reach", "FAST_COMPILE"]
 
@@ -55,13 +55,13 @@ _TEMPORAL = (Always, Eventually, Until, Release)
 # The planner's programs run for milliseconds and compile for seconds: XLA's cheapest backend
 # optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
 # iteration).
-FAST_COMPILE = {"xla_backend_optimization_level": 0}
+FAST_COMPILE = {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS}
 PLAN_COMPILE = FAST_COMPILE
 # MPPI not: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
 # 128 samples, CPU time) for 1.4 s more compile. Its rounding moves the sampled plans, which
 # once cost the cart-pole's fast swing-up 0.168 -> 0.064 of robustness; with the joined plans
 # and the window's own robustness in the objective it gets 0.175 (benchmarks/tube_time.py).
-SAMPLE_COMPILE = {}
+SAMPLE_COMPILE = dict(NO_FUSION_EMITTERS)
 
 
 @dataclass(frozen=True)
@@ -370,7 +370,7 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     guess[0] = x0
     s = state_scales(guess, system)
     svars = tuple(spec.variables)
-    r0 = float(monitor(spec.formula, guess[:, idx], dt, variables=svars, until=until))
+    r0 = float(monitor(spec.formula, guess[:, idx], dt, variables=svars, until=until, backend="numpy"))
     rs = max(abs(r0), 0.05) if math.isfinite(r0) else 1.0  # the spec's robustness units
     pull_w = np.zeros(n, np.float32)
     pull_w[[names.index(v) for v in tracked]] = 1.0
@@ -413,8 +413,9 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         return k0 + int(near[0]) if near.size and k0 + near[0] < T else None
 
     def judge(X):
-        """The monitor's robustness of one candidate (one compiled program for every call)."""
-        r = float(monitor(spec.formula, np.asarray(X, np.float32)[:, idx], dt, variables=svars, until=until))
+        """The monitor's robustness of one candidate (NumPy on the host: nothing to compile)."""
+        r = float(monitor(spec.formula, np.asarray(X, np.float32)[:, idx], dt, variables=svars, until=until,
+                          backend="numpy"))
         return r if math.isfinite(r) else -math.inf
 
     cands = []  # (robustness, X, Z), numpy

@@ -56,7 +56,7 @@ def literals(formula) -> list:
 
 def _literal_signal(lit, x: np.ndarray, names: tuple, dt: float) -> np.ndarray:
     """rho_lit at every sample of x [T+1, n] (a literal reads only the present sample)."""
-    return np.asarray(robustness_trace(lit, jnp.asarray(x, jnp.float32), dt, variables=names, jit=False),
+    return np.asarray(robustness_trace(lit, np.asarray(x, np.float32), dt, variables=names, backend="numpy"),
                       np.float64)
 
 

@@ -287,7 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             x = states.astype(np.float32)
         why = _nonfinite(x, spec, need)
         clean = np.where(np.array([w is None for w in why])[:, None, None], x, 0.0)
-        rho = np.asarray(robustness(spec, clean, dt, until=args.until))
+        rho = np.asarray(robustness(spec, clean, dt, until=args.until, backend="numpy"))
     except (SpecError, ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -33,6 +33,7 @@ from typing import Sequence, Union
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .nodes import (
     Abs, Always, And, Eventually, FalseF, Formula, Implies, InRegion, Linear, Not, Or, Release,
@@ -134,8 +135,9 @@ class _Eval:
     computed once. An operand is evaluated only on the samples its operator's windows read
     (from ``start + a``): a goal at [25, 26] s reads its operand over [25, 26 + b], not from 0."""
 
-    def __init__(self, x: jnp.ndarray, dt: float, names: tuple[str, ...], until: str):
+    def __init__(self, x: jnp.ndarray, dt: float, names: tuple[str, ...], until: str, xp=jnp):
         self.x = x  # [..., T, n]
+        self.xp = xp  # jax.numpy, or numpy (backend="numpy")
         self.T = x.shape[-2]
         self.dt = dt
         self.index = {n: i for i, n in enumerate(names)}
@@ -146,13 +148,13 @@ class _Eval:
         return self.x[..., start:start + L, self.index[name]]
 
     def lin(self, terms, L: int, start: int = 0) -> jnp.ndarray:
-        out = jnp.zeros(self.x.shape[:-2] + (L,), self.x.dtype)
+        out = self.xp.zeros(self.x.shape[:-2] + (L,), self.x.dtype)
         for name, c in terms:
             out = out + c * self.comp(name, L, start)
         return out
 
     def const(self, v: float, L: int) -> jnp.ndarray:
-        return jnp.full(self.x.shape[:-2] + (L,), v, self.x.dtype)
+        return self.xp.full(self.x.shape[:-2] + (L,), v, self.x.dtype)
 
     def __call__(self, f: Formula, L: int, start: int = 0) -> jnp.ndarray:
         key = (f, start, L)
@@ -172,29 +174,29 @@ class _Eval:
 
     def _eval(self, f: Formula, L: int, start: int) -> jnp.ndarray:
         if isinstance(f, TrueF):
-            return self.const(jnp.inf, L)
+            return self.const(math.inf, L)
         if isinstance(f, FalseF):
-            return self.const(-jnp.inf, L)
+            return self.const(-math.inf, L)
         if isinstance(f, Linear):
             lhs = self.lin(f.terms, L, start)
             return lhs - f.bound if f.op in (">=", ">") else f.bound - lhs
         if isinstance(f, Abs):
-            mag = jnp.abs(self.lin(f.terms, L, start) + f.offset)
+            mag = self.xp.abs(self.lin(f.terms, L, start) + f.offset)
             return mag - f.bound if f.op in (">=", ">") else f.bound - mag
         if isinstance(f, InRegion):
             return self.region(f.region, L, start)
         if isinstance(f, Not):
             return -self(f.arg, L, start)
         if isinstance(f, And):
-            return _fold(jnp.minimum, [self(a, L, start) for a in f.args])
+            return _fold(self.xp.minimum, [self(a, L, start) for a in f.args])
         if isinstance(f, Or):
-            return _fold(jnp.maximum, [self(a, L, start) for a in f.args])
+            return _fold(self.xp.maximum, [self(a, L, start) for a in f.args])
         if isinstance(f, Implies):
-            return jnp.maximum(-self(f.lhs, L, start), self(f.rhs, L, start))
+            return self.xp.maximum(-self(f.lhs, L, start), self(f.rhs, L, start))
         if isinstance(f, (Always, Eventually)):
             ka, kb, cs, Lc = self._child(f, L, start)
             r = self(f.arg, Lc, cs)
-            return (window_min if isinstance(f, Always) else window_max)(r, ka, kb, L)
+            return (window_min if isinstance(f, Always) else window_max)(r, ka, kb, L, self.xp)
         if isinstance(f, (Until, Release)):
             ka, kb, cs, Lc = self._child(f, L, start, lead=self.until != "paper")
             r1, r2 = self(f.lhs, Lc, cs), self(f.rhs, Lc, cs)
@@ -206,25 +208,26 @@ class _Eval:
     def until_op(self, r1, r2, ka: int, kb: int, L: int) -> jnp.ndarray:
         if self.until == "paper":
             # phi1 on [t+a, t1] closed: fold rho1(t1) into rho2(t1), then phi1 on [t+a, t1).
-            return window_until(r1, jnp.minimum(r1, r2), ka, kb, L)
+            return window_until(r1, self.xp.minimum(r1, r2), ka, kb, L, self.xp)
         # standard: phi1 on [t, t1) = [t, t+a) and [t+a, t1); min distributes over the max.
-        w = window_until(r1, r2, ka, kb, L)
+        w = window_until(r1, r2, ka, kb, L, self.xp)
         if ka <= 0:
             return w
-        return jnp.minimum(window_min(r1, 0, ka - 1, L), w)
+        return self.xp.minimum(window_min(r1, 0, ka - 1, L, self.xp), w)
 
     def region(self, region, L: int, start: int = 0) -> jnp.ndarray:
         if isinstance(region, Box):
             faces = []
             for name, lo, hi in region.bounds:
                 v = self.comp(name, L, start)
-                faces.append(jnp.minimum(v - lo, hi - v))
-            return _fold(jnp.minimum, faces)
+                faces.append(self.xp.minimum(v - lo, hi - v))
+            return _fold(self.xp.minimum, faces)
         if isinstance(region, Ball):
             sq = sum((self.comp(n, L, start) - c) ** 2 for n, c in region.center)
             # sqrt has an infinite slope at 0: keep the gradient finite at the centre.
             pos = sq > 0
-            dist = jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+            xp = self.xp
+            dist = xp.where(pos, xp.sqrt(xp.where(pos, sq, 1.0)), 0.0).astype(sq.dtype)
             return region.radius - dist
         raise TypeError(f"not a region: {region!r}")
 
@@ -236,10 +239,10 @@ def _fold(op, xs):
     return out
 
 
-def _impl(signal, formula: Formula, dt: float, names: tuple[str, ...], until: str, trace: bool):
-    x = jnp.asarray(signal)
-    if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.float32)
+def _impl(signal, formula: Formula, dt: float, names: tuple[str, ...], until: str, trace: bool, xp=jnp):
+    x = xp.asarray(signal)
+    if not xp.issubdtype(x.dtype, xp.floating):
+        x = x.astype(xp.float32)
     if x.ndim < 2:
         raise ValueError(f"signal must be [..., T, n], got shape {x.shape}")
     T, n = x.shape[-2], x.shape[-1]
@@ -249,7 +252,7 @@ def _impl(signal, formula: Formula, dt: float, names: tuple[str, ...], until: st
         raise ValueError(
             f"signal has {T} samples but the formula (horizon {formula.horizon:g} s at dt = "
             f"{dt:g} s) needs {need}: {need - T} sample(s) missing")
-    ev = _Eval(x, dt, names, until)
+    ev = _Eval(x, dt, names, until, xp)
     if trace:
         return ev(formula, T)
     return ev(formula, 1)[..., 0]
@@ -258,20 +261,30 @@ def _impl(signal, formula: Formula, dt: float, names: tuple[str, ...], until: st
 _jitted = jax.jit(_impl, static_argnames=("formula", "dt", "names", "until", "trace"))
 
 
-def _run(formula, signal, dt, variables, until, trace, jit):
+BACKENDS = ("jax", "numpy")
+
+
+def _run(formula, signal, dt, variables, until, trace, jit, backend="jax"):
     f = _formula_of(formula)
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     names = _names(formula, variables)
     try:
         dt = float(dt)
     except (TypeError, jax.errors.ConcretizationTypeError) as e:
         raise TypeError("dt must be a Python number (it fixes the sampling, so it is static)") from e
+    if backend == "numpy":
+        x = np.asarray(signal)
+        if x.dtype == np.float64 and not jax.config.jax_enable_x64:
+            x = x.astype(np.float32)  # as jnp.asarray makes it: the same values either way
+        return _impl(x, formula=f, dt=dt, names=names, until=until, trace=trace, xp=np)
     fn = _jitted if jit else _impl
     return fn(signal, formula=f, dt=dt, names=names, until=until, trace=trace)
 
 
 def robustness(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
                variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
-               jit: bool = True) -> jax.Array:
+               jit: bool = True, backend: str = "jax") -> jax.Array:
     """Robustness at t = 0 of ``formula`` on ``signal [..., T, n]`` sampled every ``dt`` s.
 
     ``formula``: a Formula or a Spec. ``variables`` names the last axis of the signal (a
@@ -279,22 +292,24 @@ def robustness(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F
     its variables (``parse(text, variables=...)``, ``f.with_variables(...)``). ``until``:
     "paper" or "standard" (module docstring). Returns ``[...]``. Jit-compiled once per
     (formula, dt, variables, until, shape) unless ``jit=False``; also works inside ``jax.jit``
-    and ``jax.vmap``. A formula that needs more than ``MAX_SAMPLES`` samples at ``dt`` is a
-    ValueError, as is a signal shorter than it needs.
+    and ``jax.vmap``. ``backend="numpy"``: evaluated with NumPy on the host instead, compiling
+    nothing (a one-shot check of a host array: the planner's judgements, ``tubes.verify``), a
+    NumPy array of the same values. A formula that needs more than ``MAX_SAMPLES`` samples at
+    ``dt`` is a ValueError, as is a signal shorter than it needs.
     """
-    return _run(formula, signal, dt, variables, until, False, jit)
+    return _run(formula, signal, dt, variables, until, False, jit, backend)
 
 
 def robustness_trace(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
                      variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
-                     jit: bool = True) -> jax.Array:
+                     jit: bool = True, backend: str = "jax") -> jax.Array:
     """Robustness of ``formula`` at every sample of ``signal [..., T, n]``, ``[..., T]``; windows
     past the end are clipped to the signal. The arguments are those of ``robustness``."""
-    return _run(formula, signal, dt, variables, until, True, jit)
+    return _run(formula, signal, dt, variables, until, True, jit, backend)
 
 
 def satisfied(formula: Union[Formula, "Spec"], signal, dt: float, *,  # noqa: F821
               variables: Union[Sequence[str], "Spec", None] = None, until: str = "paper",
-              jit: bool = True) -> jax.Array:
+              jit: bool = True, backend: str = "jax") -> jax.Array:
     """``robustness(formula, signal, dt, ...) > 0``: whether each signal satisfies the formula."""
-    return robustness(formula, signal, dt, variables=variables, until=until, jit=jit) > 0
+    return robustness(formula, signal, dt, variables=variables, until=until, jit=jit, backend=backend) > 0

@@ -195,7 +195,7 @@ def verify(tube: Tube, spec, *, dt: float | None = None, until: str | None = Non
         _check_not_empty(tube, t)
         z = literal_worst_cases(tube, lits, t) if lits else np.zeros((n, 1))
         z = _round_down_f32(z)
-        r = robustness(fz, z, h, variables=names, until=until)
+        r = robustness(fz, z, h, variables=names, until=until, backend="numpy")  # nothing to compile
         margins.append(float(r))
     return min(margins)
 
