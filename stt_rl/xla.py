@@ -24,24 +24,57 @@ import contextlib
 __all__ = ["CPU_OPTIONS", "NO_FUSION_EMITTERS", "compile_options", "on_host"]
 
 NO_FUSION_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
-"""XLA's CPU backend without its fusion emitters (a kernel per fusion, compiled one by one): the
-planner's iLQR of a turtlebot spec compiled in 1.2 s instead of 2.7-4.4 s (level 0, the idle
-2-core CPU) and ran no slower; the training chunk runs 30% slower so (6.9k -> 4.9k env steps/s,
-the quick start), and keeps them."""
+"""XLA's CPU backend without its fusion emitters: the planner's iLQR of a turtlebot spec compiled
+in 1.2 s instead of 2.7-4.4 s (level 0, the idle 2-core CPU, jax 0.10.2) and ran no slower, its
+MPPI in 1.2 s instead of 1.8 s and ran 17% faster. The training chunk runs 30% slower so (6.9k ->
+4.9k env steps/s, the quick start) and keeps them. An XLA without the option (jax 0.11's) leaves
+it out (``compile_options``)."""
 
 CPU_OPTIONS = {
     "init": {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS},
     "chunk": {"xla_backend_optimization_level": 1},
     "evaluator": {"xla_backend_optimization_level": 1, **NO_FUSION_EMITTERS},
+    # The tube planner's programs (module doc, ``on_host``): the iLQR, the tracker's judge and
+    # the funnel's closed loops run for milliseconds and compile for seconds, at XLA's cheapest
+    # optimization (the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an iteration).
+    "plan": {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS},
+    # MPPI not: at the default level its monitor objective runs 18x faster (55 -> 3 ms per 128
+    # samples) for 1.4 s more compile.
+    "sample": dict(NO_FUSION_EMITTERS),
 }
 
 
 def compile_options(program: str, platform: str) -> dict | None:
-    """The ``jax.jit(compiler_options=...)`` of `program` ("init", "chunk", "evaluator") on
-    `platform` ("cpu", "gpu", ...): None where XLA's defaults stand."""
+    """The ``jax.jit(compiler_options=...)`` of `program` (a key of ``CPU_OPTIONS``) on
+    `platform` ("cpu", "gpu", ...): None where XLA's defaults stand. An option this XLA does not
+    know is left out (probed once per option)."""
     if program not in CPU_OPTIONS:
         raise ValueError(f"compile_options: unknown program {program!r}; one of {sorted(CPU_OPTIONS)}")
-    return dict(CPU_OPTIONS[program]) if platform == "cpu" else None
+    if platform != "cpu":
+        return None
+    return {k: v for k, v in CPU_OPTIONS[program].items() if _known(k, v)}
+
+
+_KNOWN: dict = {}
+
+
+def _known(option: str, value) -> bool:
+    """Whether this jaxlib's XLA takes the compile option (a tiny program compiled with it, on the
+    host's CPU where there is one, once per option)."""
+    key = (option, value)
+    if key not in _KNOWN:
+        import jax
+        import numpy as np
+
+        try:
+            with on_host():
+                jax.jit(lambda x: x + 1, compiler_options={option: value}).lower(np.float32(0)).compile()
+            _KNOWN[key] = True
+        except Exception as e:  # noqa: BLE001 -- jaxlib raises its runtime error for an unknown option
+            if "compile option" not in str(e):
+                raise
+            _KNOWN[key] = False
+    return _KNOWN[key]
 
 
 @contextlib.contextmanager

@@ -28,9 +28,9 @@ from scipy.sparse import linalg as splinalg
 from stt_rl.tubes.basis import Basis
 from stt_rl.tubes.tube import Tube
 from stt_rl.tubes.verify import verify
+from stt_rl.xla import compile_options
 
 from .lqr import closed_loop
-from .reference import FAST_COMPILE
 
 __all__ = ["drift_envelope", "tube_around"]
 
@@ -57,7 +57,8 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
     U = jnp.asarray(ref.inputs, jnp.float32)
     K = jnp.asarray(ref.gains, jnp.float32)
     x0s = jnp.asarray(_initial_states(system, count, seed))
-    xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)), compiler_options=FAST_COMPILE)(x0s)
+    xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)),
+                    compiler_options=compile_options("plan", "cpu"))(x0s)
     z = np.concatenate([np.asarray(xs)[..., idx], ref.states[None, :, idx]], 0)
     z = np.where(np.isfinite(z), z, np.inf)
     dev = np.abs(z - centre[None])

@@ -46,23 +46,11 @@ from .lqr import FD_STEP, tvlqr
 from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
-from stt_rl.xla import NO_FUSION_EMITTERS, on_host
+from stt_rl.xla import compile_options, on_host
 
-__all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "nested_reach", "FAST_COMPILE"]
+__all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "nested_reach"]
 
 _TEMPORAL = (Always, Eventually, Until, Release)
-
-# The planner's programs run for milliseconds and compile for seconds: XLA's cheapest backend
-# optimization (measured on the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an
-# iteration).
-FAST_COMPILE = {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS}
-PLAN_COMPILE = FAST_COMPILE
-# MPPI not: at XLA's default optimization its monitor objective runs 18x faster (55 -> 3 ms per
-# 128 samples, CPU time) for 1.4 s more compile. Its rounding moves the sampled plans, which
-# once cost the cart-pole's fast swing-up 0.168 -> 0.064 of robustness; with the joined plans
-# and the window's own robustness in the objective it gets 0.175 (benchmarks/tube_time.py).
-SAMPLE_COMPILE = dict(NO_FUSION_EMITTERS)
-
 
 @dataclass(frozen=True)
 class PlanSettings:
@@ -293,17 +281,18 @@ class Programs:
         i32 = jax.ShapeDtypeStruct((), jnp.int32)
         # name -> (the jitted program, the shapes it compiles for)
         self._programs = {
-            "ilqr": (jax.jit(ilqr, compiler_options=PLAN_COMPILE),
+            "ilqr": (jax.jit(ilqr, compiler_options=compile_options("plan", "cpu")),
                      (f32(T + 1, n), f32(T, m), f32(its), i32, f32(2), f32(), f32(T + 1, n), f32(T + 1), f32(n), f32(),
                       f32(n))),
-            "sample": (jax.jit(sampler(H, st.restarts), compiler_options=SAMPLE_COMPILE),
+            "sample": (jax.jit(sampler(H, st.restarts), compiler_options=compile_options("sample", "cpu")),
                        (i32, f32(T + 1, n), f32(), f32(n))),
         }
         fw = free_window(formula, st)
         self.free = fw is not None  # the free second sampling (PlanSettings.free_restarts)
         if self.free:
             Hf = _steps(fw, dt, 10)
-            self._programs["free"] = (jax.jit(sampler(Hf, st.free_restarts), compiler_options=SAMPLE_COMPILE),
+            self._programs["free"] = (jax.jit(sampler(Hf, st.free_restarts),
+                                              compiler_options=compile_options("sample", "cpu")),
                                       (i32, f32(T + 1, n), f32(), f32(n)))
         self._compiled: dict = {}  # name -> [done Event, the compiled program or None]
         self._lock = threading.Lock()

@@ -38,10 +38,10 @@ import numpy as np
 
 from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import Abs, InRegion, Linear, subformulas
+from stt_rl.xla import compile_options
 
 from .funnel import _initial_states  # the drift envelope's starts
 from .lqr import FD_STEP, closed_loop, tvlqr
-from .reference import FAST_COMPILE
 from .system import input_ratio
 
 __all__ = ["SCALES", "WEIGHINGS", "Judge", "tune_gains", "tolerance_scales", "weight_scales", "retrack"]
@@ -134,7 +134,7 @@ class Judge:
 
         f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
         T = self.steps = int(T)
-        self._fn = jax.jit(judge, compiler_options=FAST_COMPILE)
+        self._fn = jax.jit(judge, compiler_options=compile_options("plan", "cpu"))
         self._shapes = (f32(T + 1, n), f32(T, m), f32(T, m, n), f32(W, n, n), f32(m, m), f32(n), f32(m),
                         f32(len(self.scales)), f32(*self.x0s.shape))
         self._compiled = None
