@@ -20,8 +20,10 @@ time and compiles slower.
 from __future__ import annotations
 
 import contextlib
+import os
+from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["CPU_OPTIONS", "NO_FUSION_EMITTERS", "compile_options", "on_host"]
+__all__ = ["CPU_OPTIONS", "NO_FUSION_EMITTERS", "compile_options", "on_host", "host_map"]
 
 NO_FUSION_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 """XLA's CPU backend without its fusion emitters: the planner's iLQR of a turtlebot spec compiled
@@ -38,9 +40,10 @@ CPU_OPTIONS = {
     # the funnel's closed loops run for milliseconds and compile for seconds, at XLA's cheapest
     # optimization (the turtlebot's iLQR: 6.2 -> 4.4 s to compile, 4.5 -> 5.9 ms an iteration).
     "plan": {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS},
-    # MPPI not: at the default level its monitor objective runs 18x faster (55 -> 3 ms per 128
-    # samples) for 1.4 s more compile.
-    "sample": dict(NO_FUSION_EMITTERS),
+    # MPPI at level 1: at level 0 its monitor objective runs 7-18x slower (the cart-pole's fast
+    # swing-up: 5.2 s against 0.7 s a sampling); level 1 compiles it in 1.4-1.5 s against
+    # 2.0-2.4 s at the default and runs as fast (the spacecraft and that cart-pole, 2-core CPU).
+    "sample": {"xla_backend_optimization_level": 1, **NO_FUSION_EMITTERS},
 }
 
 
@@ -94,3 +97,21 @@ def on_host():
         return
     with jax.default_device(cpu):
         yield
+
+
+def host_map(fn, items) -> list:
+    """``[fn(x) for x in items]`` in order, as many at once as the host has cores, each under
+    ``on_host``: the planner's programs are sequential loops of small operations, one core each,
+    and XLA lets go of the GIL while they run (the cart-pole's four polishes in 1.0-1.2 s instead
+    of 1.6 s on 2 cores)."""
+    items = list(items)
+    workers = min(len(items), os.cpu_count() or 1)
+    if workers <= 1:
+        return [fn(x) for x in items]
+
+    def run(x):
+        with on_host():  # a default device is the thread's own
+            return fn(x)
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="stt-rl-host") as pool:
+        return list(pool.map(run, items))

@@ -23,3 +23,10 @@ def test_an_option_xla_lacks_is_left_out(monkeypatch):
                                                    "xla_no_such_option_anywhere": True})
     assert xla.compile_options("plan", "cpu") == {"xla_backend_optimization_level": 0}
     assert xla._known("xla_no_such_option_anywhere", True) is False
+
+
+def test_host_map_keeps_order_and_values():
+    f = jax.jit(lambda x: (x * 3.0).sum())
+    xs = [np.full((8,), float(i), np.float32) for i in range(5)]
+    assert [float(v) for v in xla.host_map(f, xs)] == [24.0 * i for i in range(5)]
+    assert xla.host_map(f, []) == []

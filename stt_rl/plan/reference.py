@@ -46,7 +46,7 @@ from .lqr import FD_STEP, tvlqr
 from .mpc import mppi
 from .smooth import soft_robustness
 from .system import System, input_ratio
-from stt_rl.xla import compile_options, on_host
+from stt_rl.xla import compile_options, host_map, on_host
 
 __all__ = ["PlanSettings", "Reference", "Programs", "plan_reference", "state_scales", "nested_reach"]
 
@@ -433,14 +433,14 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
             # plan has joined it (a swing-up found by sampling, then the MILP's calm path instead
             # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals;
             # cartpole_swingup_tour_30s: no plan at -0.052 without, 0.086 with).
-            for _, Xc, Zc in sampled:
-                k = join_step(Xc)
-                if k is None:
-                    continue
-                wt = (np.arange(T + 1) >= k).astype(np.float32)
+            def joined(c):
+                _, Xc, Zc = c
+                wt = (np.arange(T + 1) >= join_step(Xc)).astype(np.float32)
                 Xj, Zj, _, _ = ilqr(Xc, np.clip(Zc, -2.5, 2.5), zero_taus, st.track_iterations, track_w, 1.0, g_calm,
                                     wt)
-                Xj, Zj = np.asarray(Xj), np.asarray(Zj)
+                return np.asarray(Xj), np.asarray(Zj)
+
+            for Xj, Zj in host_map(joined, [c for c in sampled if join_step(c[1]) is not None]):
                 cands.append((judge(Xj), Xj, Zj))
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)
@@ -448,10 +448,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
     # a little below may still polish best: cartpole_upright_either_side's -0.26 -> 0.124).
     if st.refine_iterations > 0:
         worst = min(c[0] for c in sampled) - rs if sampling else -math.inf
-        for i, (r, Xc, Zc) in enumerate(list(cands)):
-            if i == 0 and st.track_iterations > 0 and r < worst:
-                continue
-            Xp, Zp = polish(Xc, Zc)
+        starts = [c for i, c in enumerate(cands) if not (i == 0 and st.track_iterations > 0 and c[0] < worst)]
+        for Xp, Zp in host_map(lambda c: polish(c[1], c[2]), starts):
             cands.append((judge(Xp), Xp, Zp))
     failing = not max(c[0] for c in cands) > 0  # the stages below run only where nothing satisfies the spec
     if progs.free and failing:
@@ -460,10 +458,10 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # the warm start, and each plan polished free of it (pull weights zero).
         free = np.zeros_like(pull_w)
         Xf, Zf = progs.sample(st.seed + 1, g, rs, free, program="free")
-        for Xc, Zc in zip(np.asarray(Xf), np.asarray(Zf)):
-            cands.append((judge(Xc), Xc, Zc))
-            if st.refine_iterations > 0:
-                Xp, Zp = polish(Xc, Zc, free)
+        found = list(zip(np.asarray(Xf), np.asarray(Zf)))
+        cands += [(judge(Xc), Xc, Zc) for Xc, Zc in found]
+        if st.refine_iterations > 0:
+            for Xp, Zp in host_map(lambda c: polish(c[0], c[1], free), found):
                 cands.append((judge(Xp), Xp, Zp))
     if failing and st.refine_iterations > 0:
         # Stage 4: the best plan polished again, its temperature schedule restarted, while that
