@@ -34,23 +34,19 @@ sys.path.insert(0, ROOT)
 
 
 def summarize(run_dir: str, seeds: int) -> dict:
-    """The per-seed first 100% and best satisfaction of a finished (or killed) run in `run_dir`."""
+    """The per-seed first 100% and best satisfaction of a finished (or killed) run in `run_dir`
+    (``time_to_satisfaction.satisfaction_by_seed``), the tracker's satisfaction at 0 env steps."""
+    from benchmarks.time_to_satisfaction import satisfaction_by_seed
+
     path = os.path.join(run_dir, "seeds.csv" if seeds > 1 else "metrics.csv")
-    rows = list(csv.DictReader(open(path))) if os.path.exists(path) else []
-    out = {"tracker_satisfaction": None, "seeds": {}}
-    for r in rows:
-        sat = r.get("eval_satisfaction")
-        if sat in (None, ""):
-            continue
-        s = r.get("seed", "0") if seeds > 1 else "0"
-        steps, wall, sat = int(float(r["env_steps"])), float(r["wall_time_s"]), float(sat)
-        if steps == 0 and out["tracker_satisfaction"] is None:
-            out["tracker_satisfaction"] = sat
-        d = out["seeds"].setdefault(s, {"best": sat, "first_100_env_steps": None, "first_100_s": None})
-        d["best"] = max(d["best"], sat)
-        if sat >= 1.0 and d["first_100_env_steps"] is None:
-            d["first_100_env_steps"], d["first_100_s"] = steps, wall
+    by = satisfaction_by_seed(path, seed_column=seeds > 1)
+    start = [o["start_satisfaction"] for o in by.values() if o["start_satisfaction"] is not None]
+    out = {"tracker_satisfaction": start[0] if start else None,
+           "seeds": {s: {"best": o["best_satisfaction"], "first_100_env_steps": o["env_steps_at_satisfaction"],
+                         "first_100_s": o["time_to_satisfaction_s"]}
+                     for s, o in by.items() if o["evaluations"]}}
     out["seeds_at_100"] = sum(d["first_100_s"] is not None for d in out["seeds"].values())
+    rows = list(csv.DictReader(open(path))) if os.path.exists(path) else []
     out["last_env_steps"] = int(float(rows[-1]["env_steps"])) if rows else 0
     timings = os.path.join(run_dir, "timings.json")
     if os.path.exists(timings):

@@ -72,28 +72,41 @@ def default_configs() -> list[str]:
 
 def _no_satisfaction() -> dict:
     return {"reached": False, "time_to_satisfaction_s": None, "env_steps_at_satisfaction": None,
-            "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None}
+            "evaluations": 0, "last_eval_satisfaction": None, "last_wall_time_s": None,
+            "best_satisfaction": None, "start_satisfaction": None}
 
 
-def first_satisfaction(metrics_csv: Path) -> dict:
-    """The first metrics row with eval_satisfaction == 1 (its wall_time_s and env_steps), the last
-    evaluation's satisfaction, and how many evaluations there were."""
-    out = _no_satisfaction()
-    if not metrics_csv.is_file():
+def satisfaction_by_seed(csv_path: Path, seed_column: bool = False) -> dict:
+    """Per seed ("0" without ``seed_column``: a metrics.csv; else a vmapped run's seeds.csv): the
+    first row with eval_satisfaction == 1 (its wall_time_s and env_steps), the last and the best
+    evaluation's satisfaction, the one at 0 env steps (the tracker's judgement), the count of
+    evaluations and the last wall time."""
+    out: dict = {}
+    if not Path(csv_path).is_file():
         return out
-    with open(metrics_csv, newline="") as f:
+    with open(csv_path, newline="") as f:
         for row in csv.DictReader(f):
+            o = out.setdefault(row.get("seed", "0") if seed_column else "0", _no_satisfaction())
             if row.get("wall_time_s"):
-                out["last_wall_time_s"] = float(row["wall_time_s"])
+                o["last_wall_time_s"] = float(row["wall_time_s"])
             s = row.get("eval_satisfaction")
             if not s:
                 continue
-            out["evaluations"] += 1
-            out["last_eval_satisfaction"] = float(s)
-            if float(s) >= 1.0 and not out["reached"]:
-                out.update(reached=True, time_to_satisfaction_s=float(row["wall_time_s"]),
-                           env_steps_at_satisfaction=int(float(row["env_steps"])))
+            sat, steps = float(s), int(float(row["env_steps"]))
+            o["evaluations"] += 1
+            o["last_eval_satisfaction"] = sat
+            o["best_satisfaction"] = sat if o["best_satisfaction"] is None else max(o["best_satisfaction"], sat)
+            if steps == 0 and o["start_satisfaction"] is None:
+                o["start_satisfaction"] = sat
+            if sat >= 1.0 and not o["reached"]:
+                o.update(reached=True, time_to_satisfaction_s=float(row["wall_time_s"]),
+                         env_steps_at_satisfaction=steps)
     return out
+
+
+def first_satisfaction(metrics_csv: Path) -> dict:
+    """``satisfaction_by_seed`` of one run's metrics.csv."""
+    return satisfaction_by_seed(metrics_csv).get("0", _no_satisfaction())
 
 
 def run_seed(config: str, seed: int, run_dir: Path, overrides: Sequence[str], *, timeout: float | None,
@@ -159,21 +172,8 @@ def median_phases(runs: list[dict]) -> dict | None:
 
 def first_satisfaction_per_seed(seeds_csv: Path, seeds: Sequence[int]) -> list[dict]:
     """first_satisfaction for each seed of a vmapped run, from its seeds.csv."""
-    out = {s: _no_satisfaction() for s in seeds}
-    if seeds_csv.is_file():
-        with open(seeds_csv, newline="") as f:
-            for row in csv.DictReader(f):
-                s = int(row["seed"])
-                if s not in out:
-                    continue
-                o = out[s]
-                o["evaluations"] += 1
-                o["last_eval_satisfaction"] = float(row["eval_satisfaction"])
-                o["last_wall_time_s"] = float(row["wall_time_s"])
-                if float(row["eval_satisfaction"]) >= 1.0 and not o["reached"]:
-                    o.update(reached=True, time_to_satisfaction_s=float(row["wall_time_s"]),
-                             env_steps_at_satisfaction=int(float(row["env_steps"])))
-    return [{"seed": s, **out[s]} for s in seeds]
+    by = satisfaction_by_seed(seeds_csv, seed_column=True)
+    return [{"seed": s, **by.get(str(s), _no_satisfaction())} for s in seeds]
 
 
 def run_vmapped(config: str, seeds: Sequence[int], run_dir: Path, overrides: Sequence[str], *,

@@ -16,8 +16,7 @@ with these:
 - run.total_steps 2000 x the horizon's steps in [400k, 4M], run.eval_every max(6400, 16 x steps);
 - sac.num_envs, batch_size, updates_per_step, learning_rate, buffer_size, learning_starts: the
   values of the preset (sac.preset, ``PRESETS``), which also scales the budget and spaces the
-  evaluations (``preset_steps``); "auto" is AUTO_ON_GPU on a GPU backend ("cpu" for now: no
-  GPU row has beaten it there), else "cpu".
+  evaluations (``preset_steps``); "auto" is AUTO_ON_GPU ("gpu") on a GPU backend, else "cpu".
 
 The SAC trainer imports this module (the presets and ``default_gamma``, for a SACConfig handed
 to it directly), so it imports nothing of the env stack at module level (``choose`` does).
@@ -46,10 +45,12 @@ PRESETS = {
     # one GPU, massively parallel off-policy RL (FastTD3, Parallel Q-Learning): 4x the envs,
     # 4x the batch (the CPU's replay ratio, 32), 8 updates per vector step; evaluations at least
     # 32 vector steps apart, the budget 4x. Measured on one H100 (README, "Scaling to a GPU"):
-    # slower to 100% than "cpu" on the paper-style turtlebot (47.0 s against 26.8 s: 2.6M-6.5M
-    # env steps against 0.6M-0.9M), a little faster on the spacecraft (17.5 against 20.0 s), so
-    # "auto" does not take it (AUTO_ON_GPU). The first row tried (1024 envs, batch 2048, a 1M
-    # buffer, 64 vector steps, 16x) was slower on both (69.2 against 29.9 s; 19.0 against 17.0 s).
+    # where SAC corrects the planned tracker (the default), 3 of 3 seeds at 100% in 87-113 s on
+    # the gain-0 cart-pole against 2 of 3 (95, 135 s) with "cpu", and a tie on tb_xy_only
+    # (58.5-70.3 s against 58.0-69.1 s), so "auto" takes it there (AUTO_ON_GPU). Slower to 100%
+    # than "cpu" on the paper-style turtlebot, SAC from scratch with no tracker (47.0 s against
+    # 26.8 s: 2.6M-6.5M env steps against 0.6M-0.9M). The first row tried (1024 envs, batch 2048,
+    # a 1M buffer, 64 vector steps, 16x) was slower on both cases it ran.
     "gpu": {"num_envs": 256, "batch_size": 1024, "updates_per_step": 8, "learning_rate": 1e-3,
             "buffer_size": 500_000, "learning_starts": 4096, "eval_vector_steps": 32, "budget_scale": 4},
 }
@@ -57,10 +58,10 @@ PRESET_KEYS = ("num_envs", "batch_size", "updates_per_step", "learning_rate", "b
 """The SACConfig keys a preset fills (the rest of a PRESETS row are rules of the run's defaults)."""
 PRESET_CHOICES = ("auto", *PRESETS)
 GPU_BACKENDS = ("gpu", "cuda", "rocm")  # jax.default_backend() names that "auto" takes for a GPU
-AUTO_ON_GPU = "cpu"
-"""The row "auto" takes on a GPU: "cpu" until a GPU row beats it there (no row tried has: the
-time to 100% is the compilation's and the updates' latency, which more envs or a larger batch do
-not cut; README, "Scaling to a GPU or several")."""
+AUTO_ON_GPU = "gpu"
+"""The row "auto" takes on a GPU: "gpu", which trained SAC's correction of the planned tracker
+as fast or faster, and on more seeds, than "cpu" on one H100 (the comment of PRESETS; README,
+"Scaling to a GPU or several")."""
 GAMMA_HORIZON_S = 3.0
 """The default discount looks about this far ahead: gamma = 1 - (transition's dt) / 3 s."""
 

@@ -51,3 +51,17 @@ def test_vmapped_run_writes_seeds_csv(tmp_path):
                                    float(m["eval_satisfaction"]), atol=1e-9)
         np.testing.assert_allclose(np.mean([float(s["eval_robustness_mean"]) for s in pair]),
                                    float(m["eval_robustness_mean"]), rtol=1e-6)
+
+
+def test_residual_summary_reads_the_same_scan(tmp_path):
+    """benchmarks/residual.py's summary: each seed's first 100% and best, the tracker's 0-step
+    judgement, from time_to_satisfaction's one scan of the CSV."""
+    from benchmarks.residual import summarize
+
+    (tmp_path / "seeds.csv").write_text(
+        "env_steps,wall_time_s,seed,eval_satisfaction\n0,10,0,0.5\n0,10,1,0.4\n6400,20,0,1.0\n"
+        "6400,20,1,0.9\n12800,30,0,0.95\n12800,30,1,0.97\n")
+    s = summarize(str(tmp_path), 2)
+    assert s["tracker_satisfaction"] == 0.5 and s["seeds_at_100"] == 1 and s["last_env_steps"] == 12800
+    assert s["seeds"]["0"] == {"best": 1.0, "first_100_env_steps": 6400, "first_100_s": 20.0}
+    assert s["seeds"]["1"] == {"best": 0.97, "first_100_env_steps": None, "first_100_s": None}
