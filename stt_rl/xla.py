@@ -35,6 +35,9 @@ it out (``compile_options``)."""
 CPU_OPTIONS = {
     "init": {"xla_backend_optimization_level": 0, **NO_FUSION_EMITTERS},
     "chunk": {"xla_backend_optimization_level": 1},
+    # The evaluator without them compiled 0.3-0.9 s faster and ran 1000 cart-pole rollouts in
+    # 0.29-0.46 s against 0.24-0.31 s: a run stopping at its first evaluations gains, one that
+    # trains for 60 evaluations pays a few seconds.
     "evaluator": {"xla_backend_optimization_level": 1, **NO_FUSION_EMITTERS},
     # The tube planner's programs (module doc, ``on_host``): the iLQR, the tracker's judge and
     # the funnel's closed loops run for milliseconds and compile for seconds, at XLA's cheapest
