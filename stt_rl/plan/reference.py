@@ -433,14 +433,15 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
             # plan has joined it (a swing-up found by sampling, then the MILP's calm path instead
             # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals;
             # cartpole_swingup_tour_30s: no plan at -0.052 without, 0.086 with).
-            def joined(c):
-                _, Xc, Zc = c
-                wt = (np.arange(T + 1) >= join_step(Xc)).astype(np.float32)
+            def joined(ck):
+                (_, Xc, Zc), k = ck
+                wt = (np.arange(T + 1) >= k).astype(np.float32)
                 Xj, Zj, _, _ = ilqr(Xc, np.clip(Zc, -2.5, 2.5), zero_taus, st.track_iterations, track_w, 1.0, g_calm,
                                     wt)
                 return np.asarray(Xj), np.asarray(Zj)
 
-            for Xj, Zj in host_map(joined, [c for c in sampled if join_step(c[1]) is not None]):
+            steps = [(c, join_step(c[1])) for c in sampled]
+            for Xj, Zj in host_map(joined, [ck for ck in steps if ck[1] is not None]):
                 cands.append((judge(Xj), Xj, Zj))
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)

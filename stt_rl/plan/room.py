@@ -25,7 +25,6 @@ tube that ``tubes.verify`` still certifies with the target margin; else the tube
 from __future__ import annotations
 
 import numpy as np
-import jax.numpy as jnp
 
 from stt_rl.stl import robustness_trace
 from stt_rl.stl.formula import Not, is_atom, nnf
