@@ -440,8 +440,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                                     wt)
                 return np.asarray(Xj), np.asarray(Zj)
 
-            steps = [(c, join_step(c[1])) for c in sampled]
-            for Xj, Zj in host_map(joined, [ck for ck in steps if ck[1] is not None]):
+            joins = [(c, join_step(c[1])) for c in sampled]  # (sampled plan, its join step or None)
+            for Xj, Zj in host_map(joined, [ck for ck in joins if ck[1] is not None]):
                 cands.append((judge(Xj), Xj, Zj))
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)
