@@ -75,6 +75,15 @@ def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict |
     if plan:
         with planner_overrides(plan):
             return tracker_alone(config, episodes, seed, None, overrides)
+    try:
+        return _tracker_alone(config, episodes, seed, overrides)
+    except task_mod.USER_ERRORS as e:  # the planner's or the MILP's verdict: a row, not the batch's end
+        lines = str(e).splitlines()
+        return {"config": config, "tracker": None, "why": f"{type(e).__name__}: {lines[0] if lines else e}",
+                "error": str(e)}
+
+
+def _tracker_alone(config: str, episodes: int, seed: int, overrides: tuple) -> dict:
     with tempfile.TemporaryDirectory() as d:
         cfg = task_mod.load_config(config, [f"run.out_dir={d}/run", *overrides])
         t0 = time.perf_counter()
@@ -171,7 +180,9 @@ def _in_processes(configs, a) -> list:
                 cmd = [sys.executable, os.path.abspath(__file__), "--configs", c, "--out", o,
                        "--episodes", str(a.episodes), "--seed", str(a.seed), *(f"--plan={x}" for x in a.plan),
                        *(f"--override={x}" for x in a.override)]
-                running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                err = open(o + ".err", "w")
+                running.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err))
+                err.close()
             time.sleep(0.2)
             running = [r for r in running if r.poll() is None]
         rows = []
@@ -180,7 +191,9 @@ def _in_processes(configs, a) -> list:
                 with open(o) as f:
                     rows.append(json.load(f)["rows"][0])
             except (OSError, ValueError, KeyError, IndexError):
-                rows.append({"config": c, "tracker": None, "why": "its process failed (no result)"})
+                with open(o + ".err") as f:
+                    tail = [line for line in f.read().splitlines() if line.strip()][-1:]
+                rows.append({"config": c, "tracker": None, "why": f"its process failed: {tail[0] if tail else 'no output'}"})
         return rows
 
 

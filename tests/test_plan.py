@@ -167,13 +167,14 @@ def test_banded_least_squares_is_lstsq(segments, per_span, seed):
 
 
 @settings(max_examples=15, deadline=None)
-@given(st.integers(4, 40), st.integers(0, 2 ** 31 - 1), st.floats(0.1, 5.0))
-def test_spline_above_a_target_lifts_only_near_its_shortfalls(segments, seed, jump):
-    """funnel._Above: on the fine grid the curve is on or above the (interpolated) target, and a
-    jump at t = 0 (the funnel of a wide initial set) lifts the curve only within the support of
-    the basis functions that see a shortfall, not everywhere (the reference: the least-squares
-    fit itself, lifted locally, checked point by point)."""
-    from stt_rl.plan.funnel import _Above, _LeastSquares
+@given(st.integers(4, 60), st.integers(0, 2 ** 31 - 1), st.floats(0.1, 5.0))
+def test_spline_above_a_target_stays_under_its_local_maximum(segments, seed, jump):
+    """funnel._Above: on the fine grid the curve is on or above the (interpolated) target; no
+    coefficient exceeds the target's maximum over its basis function's support, so a jump at
+    t = 0 (the funnel of a wide initial set) is not overshot: the curve starts at the target's
+    value; and past the start's LP, where the lifted least-squares fit stays under that cap, the
+    coefficients are that fit lifted locally (checked against the fit itself, point by point)."""
+    from stt_rl.plan.funnel import START_COEFS, _Above, _LeastSquares
     from stt_rl.tubes.basis import Basis
     basis = Basis("bspline", 3, segments, 2.0)
     t = np.linspace(0.0, 2.0, segments + 1)
@@ -186,13 +187,16 @@ def test_spline_above_a_target_lifts_only_near_its_shortfalls(segments, seed, ju
     B = basis.design(tf)
     want = np.stack([np.interp(tf, t, target[:, j]) for j in range(2)], -1)
     assert np.all(B @ c >= want - 1e-9)
-    # Lifted locally: each coefficient by at most the largest shortfall inside its support.
+    cap = np.stack([want[B[:, j] > 0].max(0) for j in range(c.shape[0])])
+    assert np.all(c <= cap + 2e-6)
+    assert np.allclose(B[0] @ c, target[0], atol=1e-5)  # the jump's value, not above it
     base = _LeastSquares(basis, t).fit(target)
     short = np.maximum(want - B @ base, 0.0)
-    for j in range(c.shape[0]):
-        inside = B[:, j] > 0
-        bound = short[inside].max(0) if inside.any() else 0.0
-        assert np.all(c[j] - base[j] <= bound + 2e-6)
+    lifted = base + np.stack([short[B[:, j] > 0].max(0) for j in range(c.shape[0])])
+    for j in range(START_COEFS, c.shape[0]):
+        near = slice(max(0, j - 3), j + 4)  # every coefficient that shares a point with j's
+        if np.all(lifted[near] <= cap[near]):
+            assert np.allclose(c[j], lifted[j] + 1e-6, atol=1e-9)
 
 
 def test_tube_ranges_reach_the_thresholds_of_atoms_of_several_variables():

@@ -96,6 +96,11 @@ class _LeastSquares:
         return np.linalg.lstsq(self.design.toarray(), values, rcond=None)[0]
 
 
+START_COEFS = 16
+"""The width spline's first coefficients (about 13 knot spans from t = 0), where the funnel drops
+from the initial set's half-width, are fitted tightest by a small LP (``_Above``)."""
+
+
 class _Above:
     """Coefficients of a spline that lies on or above a target [len(t), d] (linearly
     interpolated between the times t) on a grid 10x finer than t: a least-squares fit, each
@@ -104,8 +109,16 @@ class _Above:
     point by at least the shortfall there lifts the curve there by at least as much). Local: a
     target that jumps (the funnel from a wide initial set at t = 0) lifts the curve near the
     jump only, where one lift of every coefficient by the worst shortfall widened the whole tube
-    (the held-out cp_wide_start_upright: no certified tube). The fits and the fine grid's rows
-    are made once."""
+    (the held-out cp_wide_start_upright: no certified tube).
+
+    No coefficient exceeds the target's maximum over its basis function's support, so the curve
+    never rises above the target's local maximum (a B-spline lies in the convex hull of its
+    active coefficients): lifted, the least-squares fit of the funnel's drop overshot the initial
+    set's half-width by 30% at t = 0, and a tube that wide there left the spec (an initial set
+    0.5 m from a wall: G in(W) violated at t = 0; no certified tube). Where capping leaves a
+    shortfall, the coefficients there are lifted again under the cap, and those still short
+    are set to it (every active coefficient at its cap is at least the target at that point).
+    The fits and the fine grid's rows are made once."""
 
     def __init__(self, basis: Basis, t: np.ndarray):
         self.t, self.ls = t, _LeastSquares(basis, t)
@@ -115,13 +128,51 @@ class _Above:
         self.rows, self.starts = support.indices, support.indptr[:-1]
         self.empty = np.diff(support.indptr) == 0
 
+    def _support_max(self, values: np.ndarray) -> np.ndarray:
+        """[coefficients, d]: the max of ``values`` [fine points, d] over each basis function's
+        support (0 where it has no fine point)."""
+        out = np.maximum.reduceat(values[self.rows], np.minimum(self.starts, len(self.rows) - 1), axis=0)
+        out[self.empty] = 0.0
+        return out
+
     def __call__(self, target: np.ndarray) -> np.ndarray:
         c = self.ls.fit(target)
         want = np.stack([np.interp(self.tf, self.t, target[:, j]) for j in range(target.shape[1])], -1)
-        short = np.maximum(want - self.fine @ c, 0.0)  # [fine points, d]
-        lift = np.maximum.reduceat(short[self.rows], np.minimum(self.starts, len(self.rows) - 1), axis=0)
-        lift[self.empty] = 0.0
-        return c + lift + 1e-6
+        cap = self._support_max(want)
+        c = np.minimum(c + self._support_max(np.maximum(want - self.fine @ c, 0.0)), cap)
+        for _ in range(3):
+            short = np.maximum(want - self.fine @ c, 0.0)  # [fine points, d]
+            if not np.any(short > 0):
+                break
+            c = np.minimum(c + self._support_max(short), cap)
+        short = self._support_max(np.maximum(want - self.fine @ c, 0.0)) > 0
+        c = np.where(short, cap, c)
+        return self._tightest_start(c, want, cap) + 1e-6
+
+    def _tightest_start(self, c: np.ndarray, want: np.ndarray, cap: np.ndarray) -> np.ndarray:
+        """``c`` with its first ``START_COEFS`` coefficients made the tightest that keep the curve
+        on or above the target (a small LP per column: the least area, each coefficient within
+        [0, cap], the later ones fixed). The funnel's drop from the initial set's half-width at
+        t = 0 is steeper than a cubic of one-sample spans follows, and the lifted fit stays wide
+        for several spans after it (a ball over (x, y, theta) from a 1.1-wide initial set: 1.06
+        at 0.1 s where the envelope is 0.42, a heading bound violated there). ``c`` is feasible,
+        so the LP is; where it fails, ``c`` is kept."""
+        from scipy.optimize import linprog  # noqa: PLC0415 -- loaded by the MILP already
+
+        k = min(START_COEFS, c.shape[0])
+        rows = np.unique(self.fine[:, :k].nonzero()[0])
+        if rows.size == 0:
+            return c
+        A = self.fine[rows]
+        A_loc, A_fix = A[:, :k], A[:, k:]
+        area = np.asarray(A_loc.sum(axis=0)).ravel()
+        out = c.copy()
+        for j in range(c.shape[1]):
+            rhs = want[rows, j] - A_fix @ c[k:, j]
+            res = linprog(area, A_ub=-A_loc, b_ub=-rhs, bounds=list(zip(np.zeros(k), cap[:k, j])), method="highs")
+            if res.status == 0 and np.all(A_loc @ res.x >= rhs - 1e-9):
+                out[:k, j] = res.x
+        return out
 
 
 def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper",
