@@ -110,6 +110,18 @@ def test_initial_set_outside_a_region_required_at_0_is_infeasible():
     assert e.value.culprits == [("G[0,5] in(A)", (0.0, 0.0))]
 
 
+def test_a_ball_wider_than_the_spec_allows_at_0_names_the_ball_and_the_rect_tube():
+    """A ball tube's Gamma(0) is the smallest ball around the initial box, wider than the box in
+    every variable: where only the ball breaks a literal at t = 0, the error says so (its radius,
+    its variables) and points at a rect tube."""
+    spec = _spec("G[0,5] (x <= 1)", {}, {"x": [-0.2, 0.2], "y": [-1.0, 1.0]})
+    with pytest.raises(TubeInfeasibleError, match=r"smallest ball.*radius 1\.02 over \(x, y\).*"
+                                                  r"tube\.shape = \"rect\"") as e:
+        synthesize(spec, shape="ball", variables=("x", "y"))
+    assert e.value.culprits == [("G[0,5] (x <= 1)", (0.0, 0.0))]
+    assert synthesize(spec, shape="rect").margin > 0  # the box itself fits
+
+
 def test_horizon_shorter_than_formula_checked_by_synthesize_too():
     from stt_rl.stl import G, InRegion, Spec, box
     spec = Spec(("x", "y"), 5.0, G(0, 8, InRegion("A", box(x=(0, 1)))))

@@ -98,7 +98,9 @@ class _LeastSquares:
 
 START_COEFS = 16
 """The width spline's first coefficients (about 13 knot spans from t = 0), where the funnel drops
-from the initial set's half-width, are fitted tightest by a small LP (``_Above``)."""
+from the initial set's half-width, are fitted tightest by a small LP (``_Above``), where the fit is
+more than ``START_SLACK`` of the target's size above it there."""
+START_SLACK = 0.05
 
 
 class _Above:
@@ -127,6 +129,7 @@ class _Above:
         support = sparse.csr_matrix(self.fine.T > 0)  # [coefficients, fine points]
         self.rows, self.starts = support.indices, support.indptr[:-1]
         self.empty = np.diff(support.indptr) == 0
+        self._start = None  # the start's LP rows, made at the first call
 
     def _support_max(self, values: np.ndarray) -> np.ndarray:
         """[coefficients, d]: the max of ``values`` [fine points, d] over each basis function's
@@ -159,13 +162,18 @@ class _Above:
         so the LP is; where it fails, ``c`` is kept."""
         from scipy.optimize import linprog  # noqa: PLC0415 -- loaded by the MILP already
 
-        k = min(START_COEFS, c.shape[0])
-        rows = np.unique(self.fine[:, :k].nonzero()[0])
+        if self._start is None:
+            k = min(START_COEFS, c.shape[0])
+            rows = np.unique(self.fine[:, :k].nonzero()[0])
+            A = self.fine[rows]
+            self._start = (k, rows, A[:, :k], A[:, k:], np.asarray(A[:, :k].sum(axis=0)).ravel())
+        k, rows, A_loc, A_fix, area = self._start
         if rows.size == 0:
             return c
-        A = self.fine[rows]
-        A_loc, A_fix = A[:, :k], A[:, k:]
-        area = np.asarray(A_loc.sum(axis=0)).ravel()
+        # Already tight (a target with no steep drop there): nothing to gain.
+        above = self.fine[rows] @ c - want[rows]
+        if not np.any(above > START_SLACK * np.max(np.abs(want[rows]), axis=0, initial=0.0) + 1e-9):
+            return c
         out = c.copy()
         for j in range(c.shape[1]):
             rhs = want[rows, j] - A_fix @ c[k:, j]

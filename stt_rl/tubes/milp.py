@@ -396,11 +396,22 @@ def false_error(groups, false_groups, horizon) -> TubeInfeasibleError:
                                [(str(groups[g]), (0.0, horizon)) for g in sorted(set(false_groups))])
 
 
-def initial_error(groups, con, worst, init) -> TubeInfeasibleError:
-    """A literal required at t = 0 that fails on the initial set."""
+def initial_error(groups, con, worst, init, shape: str = "rect") -> TubeInfeasibleError:
+    """A literal required at t = 0 that fails on the initial set (for a ball tube: on the
+    smallest ball that holds the initial box, which the message names)."""
+    if shape == "ball":
+        lo = np.array([v[0] for v in init.values()])
+        hi = np.array([v[1] for v in init.values()])
+        radius = 0.5 * float(np.linalg.norm(hi - lo))
+        where = (f"on the smallest ball that holds the initial set {init} (radius {radius:.4g} over "
+                 f"({', '.join(init)}), a ball tube's Gamma(0))")
+        hint = (". The ball is wider than the box it holds, in every variable: a rect tube (tube.shape = "
+                "\"rect\"), a ball over fewer variables (tube.variables) or a smaller initial set may fit")
+    else:
+        where, hint = f"on all of the initial set {init}", ""
     return TubeInfeasibleError(
-        f"no tube can satisfy the spec: {con.lit.label} must hold at t = 0 on all of the initial "
-        f"set {init} (conjunct {groups[con.group]}), but its worst case there is {worst:.4g}",
+        f"no tube can satisfy the spec: {con.lit.label} must hold at t = 0 {where} (conjunct "
+        f"{groups[con.group]}), but its worst case there is {worst:.4g}{hint}",
         [(str(groups[con.group]), (0.0, 0.0))])
 
 
