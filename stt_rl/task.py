@@ -303,10 +303,11 @@ def _planned_tube(cfg: Config, spec, kw: dict, env_cfg):
     settings = plan.PlanSettings(input_fraction=float(cfg.tube.input_fraction), seed=int(cfg.run.seed))
     until = kw.get("until", "paper")
 
-    def plan_for(s, reference=None, variables=None, start=None):
+    def plan_for(s, reference=None, variables=None, start=None, attempt=False):
         return plan.plan_tube(s, bare, shape=kw.get("shape", "rect"), variables=variables or kw.get("variables"),
                               settings=settings, until=until, margin_share=float(cfg.tube.margin_share),
-                              milp=milp, widen=bool(cfg.tube.widen), reference=reference, start=start)
+                              milp=milp, widen=bool(cfg.tube.widen), reference=reference, start=start,
+                              attempt=attempt)
 
     seconds = float(env_cfg.dt) if cfg.tube.dwell is None else float(cfg.tube.dwell)
     slack = DWELL_SLACK if cfg.tube.dwell_slack is None else float(cfg.tube.dwell_slack)

@@ -264,7 +264,7 @@ def test_the_free_sampling_runs_only_where_a_nested_window_outreaches_the_sample
     orig = R.Programs.sample
 
     def spy(self, seed, g, rs, pull_w, program="sample"):
-        calls.append((program, float(np.sum(pull_w))))
+        calls.append((program, float(np.sum(pull_w)), int(seed)))
         return orig(self, seed, g, rs, pull_w, program)
 
     monkeypatch.setattr(R.Programs, "sample", spy)
@@ -272,7 +272,7 @@ def test_the_free_sampling_runs_only_where_a_nested_window_outreaches_the_sample
                  {"w1": [0, 0.1], "w2": [0, 0.1], "w3": [0.4, 0.6]})
     env = envs.dynamics("spacecraft", horizon=1.0)
     st_ = PlanSettings(restarts=1, samples=32, mppi_iterations=1, refine_iterations=2, track_iterations=2,
-                       window=0.5, stride=0.2, free_restarts=2)
+                       window=0.5, stride=0.2, free_restarts=2, retries=0)
     with pytest.raises(PlanInfeasibleError) as e:
         plan_tube(spec, env, shape="rect", settings=st_)
     assert [c[0] for c in calls] == ["sample", "free"]
@@ -283,3 +283,8 @@ def test_the_free_sampling_runs_only_where_a_nested_window_outreaches_the_sample
     with pytest.raises(PlanInfeasibleError):
         plan_tube(spec, env, shape="rect", settings=dataclasses.replace(st_, free_restarts=0))
     assert [c[0] for c in calls] == ["sample"]
+    # PlanSettings.retries: where still nothing satisfies it, the sampling again from other seeds
+    calls.clear()
+    with pytest.raises(PlanInfeasibleError):
+        plan_tube(spec, env, shape="rect", settings=dataclasses.replace(st_, free_restarts=0, retries=2))
+    assert [c[0] for c in calls] == ["sample"] * 3 and len({c[2] for c in calls}) == 3

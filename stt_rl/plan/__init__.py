@@ -24,6 +24,7 @@ planner's settings and timings. A spec the system cannot satisfy within its limi
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 
 import numpy as np
@@ -62,16 +63,19 @@ FINER_KNOTS = 4
 (each at least two env steps) and ranges padded by half their width on each side."""
 
 
-def _warm_start_milp(spec, shape: str, kw: dict):
+def _warm_start_milp(spec, shape: str, kw: dict, attempt: bool = False):
     """The MILP tube (uncertified) whose centre is the warm start: its best solution after
     ``WARM_START_NODES`` nodes, where it has one by then (module constant). Where it finds none
     with the automatic knots and ranges, once more with finer knots and wider ranges
     (``FINER_KNOTS``): the MILP's tube holds each literal over whole hull cells, so a spec that
     swings a variable both ways within a short window (G[0,10] F[0,3] w1 >= 0.5 and the same
     for w1 <= -0.5) has no tube with 1 s knots held inside its thresholds, and one with 0.25 s
-    knots and room to overshoot. The error is the first MILP's."""
+    knots and room to overshoot. The error is the first MILP's. ``attempt``: only the node limit
+    (a planning aid's spec, ``plan_with_dwell``'s stronger one: where that MILP finds no tube in
+    the node limit, the spec's own plan is made instead of a full solve; a 1938-binary MILP for
+    a three-stop disk tour ran its whole 30 s time limit there)."""
     try:
-        return _milp(spec, shape, kw)
+        return _milp(spec, shape, kw, attempt)
     except TubeInfeasibleError as first:
         finer = _finer_settings(spec, kw)
         if finer is None:
@@ -82,12 +86,13 @@ def _warm_start_milp(spec, shape: str, kw: dict):
             raise first from None
 
 
-def _milp(spec, shape: str, kw: dict):
+def _milp(spec, shape: str, kw: dict, attempt: bool = False):
     if not kw.get("node_limit"):
         try:
             return synthesize(spec, shape=shape, verify=False, **{**kw, "node_limit": WARM_START_NODES})
         except TubeTimeoutError:
-            pass
+            if attempt:
+                raise
     return synthesize(spec, shape=shape, verify=False, **kw)
 
 
@@ -178,7 +183,7 @@ def _culprits(spec, ref: Reference, until: str) -> list[tuple[str, tuple[float, 
 
 def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanSettings = PlanSettings(),
               until: str = "paper", margin_share: float = 0.3, milp: dict | None = None,
-              widen: bool = False, reference: Reference | None = None, start=None):
+              widen: bool = False, reference: Reference | None = None, start=None, attempt: bool = False):
     """A tube for ``spec`` that ``env`` (a bare ``envs.dynamics(...)`` env, or anything with
     ``flow`` or the pipeline methods, ``state_names``, ``dt``, ``input_set``) can track within
     ``settings.input_fraction`` of its input set. ``shape``: "rect" or "ball"; ``variables``:
@@ -190,10 +195,13 @@ def plan_tube(spec, env, *, shape: str = "rect", variables=None, settings: PlanS
     ``reference``: a reference planned already (for a stronger spec: ``plan_with_dwell``), used
     as it is -- no MILP, no planning -- when it satisfies ``spec`` (with ``variables``, the tube's).
     ``start``: the state [n] the reference starts from, in the initial set (default: its centre;
-    ``replan_from_worst`` plans from the tracker's worst start)."""
+    ``replan_from_worst`` plans from the tracker's worst start). ``attempt``: ``spec`` is a
+    planning aid (``plan_with_dwell``'s stronger spec): its warm start's MILP gets only its node
+    limit (``_warm_start_milp``), its planner no retries (``PlanSettings.retries``)."""
     with on_host():  # the planner's programs: tiny sequential work (stt_rl.xla.on_host)
         tube = _plan_tube(spec, env, shape=shape, variables=variables, settings=settings, until=until,
-                          margin_share=margin_share, milp=milp, widen=widen, reference=reference, start=start)
+                          margin_share=margin_share, milp=milp, widen=widen, reference=reference, start=start,
+                          attempt=attempt)
     return host_tube(tube)
 
 
@@ -219,8 +227,10 @@ def _plan_tube(spec, env, **kw):
 
 
 def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None,
-                     start=None, pending):
+                     start=None, attempt=False, pending):
     t_start = time.perf_counter()
+    if attempt:  # a planning aid's spec: no retries either (the spec's own plan has them)
+        settings = dataclasses.replace(settings, retries=0)
     system = system_of(env, spec, input_fraction=settings.input_fraction)
     if start is not None:
         start = np.asarray(start, np.float32).reshape(-1)
@@ -247,7 +257,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         # Joined once the tube is done or failed: a compile still running when the process
         # exits after an error (the MILP's) aborts it.
         pending.append(programs.start(after=(judge.compile,)))
-        coarse = _warm_start_milp(spec, shape, kw)
+        coarse = _warm_start_milp(spec, shape, kw, attempt)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
         guess = warm_start(spec, system, coarse, steps, settings.blend)
@@ -266,17 +276,39 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
             f"no plan within {100 * settings.input_fraction:g}% of the input limits satisfies the "
             f"spec (best robustness {ref.robustness:.4g}, peak input {ref.peak_input_ratio:.3f} "
             f"of the limit). Not met:\n{lines}", culprits, ref.robustness, reference=ref, variables=tvars)
-    # The tracker's gains: of four TVLQR families, each scaled, the one whose closed loops from
-    # the initial set keep the most robustness in the worst case (module tracker); the tube is
-    # built around its runs.
-    ref, system = retrack(ref, system, settings)  # the tracker's own model, where it has one
-    ref, tracking = tune_gains(ref, spec, system, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r, judge=judge)
-    t_track = time.perf_counter()
+    marks = []
+
+    def around(ref):
+        """The tracker's gains: of four TVLQR families, each scaled, the one whose closed loops
+        from the initial set keep the most robustness in the worst case (module tracker); then
+        the certified tube around its runs (ValueError where none certifies)."""
+        ref, sys_t = retrack(ref, system, settings)  # the tracker's own model, where it has one
+        ref, tracking = tune_gains(ref, spec, sys_t, until=until, lqr_q=settings.lqr_q, lqr_r=settings.lqr_r,
+                                   judge=judge)
+        marks.append(time.perf_counter())
+        return ref, sys_t, tracking, tube_around(ref, spec, sys_t, shape=shape, variables=tvars, until=until,
+                                                 margin_share=margin_share)
+
     try:
-        tube = tube_around(ref, spec, system, shape=shape, variables=tvars, until=until,
-                           margin_share=margin_share)
+        ref, system, tracking, tube = around(ref)
     except ValueError as e:  # the reference satisfies the spec, but no tube around it certifies
-        raise PlanInfeasibleError(f"{e}; tube.plan = false gives the MILP's tube alone", (), ref.robustness) from None
+        # Plans from other seeds (PlanSettings.retries): a slew near the torque limit planned at
+        # robustness 0.0099 from one seed, its tracker's closed loops outside the spec, and with
+        # room from another.
+        for k in range(settings.retries if reference is None else 0):
+            print(f"note: {e}; planning again from seed {settings.seed + 100 * (k + 1)}", file=sys.stderr)
+            alt = plan_reference(spec, system, guess, dataclasses.replace(settings, seed=settings.seed + 100 * (k + 1)),
+                                 tracked=tvars, until=until, programs=programs)
+            if not alt.robustness > 0:
+                continue
+            try:
+                ref, system, tracking, tube = around(alt)
+                break
+            except ValueError:
+                continue
+        else:
+            raise PlanInfeasibleError(f"{e}; tube.plan = false gives the MILP's tube alone", (), ref.robustness) from None
+    t_track = marks[-1]
     if widen:
         tube = room.widen(tube, spec, ref.states, ref.state_names, dt=dt, target=margin_share * ref.robustness,
                           until=until)

@@ -83,14 +83,16 @@ def plan_with_dwell(plan_for: Callable, spec, seconds: float, slack: float, dt: 
     """The tube ``plan_for(dwell_spec(spec, seconds, slack))`` (a planned Tube), certified by
     ``tubes.verify`` for `spec` itself -- its margin and meta those for `spec`, the stronger
     spec's in ``meta["plan"]["dwell"]` -- or, where no plan meets the stronger spec (a plan or
-    MILP error), ``plan_for(spec)`` after a line to `note` (default: stderr). `dt`: the
+    MILP error), ``plan_for(spec)`` after a line to `note` (default: stderr). The stronger spec
+    is planned with ``attempt=True`` (``plan_tube``: its warm start's MILP gets only its node
+    limit). `dt`: the
     reference's sampling period, for its robustness on `spec`."""
     strong = dwell_spec(spec, seconds, slack)
     if str(strong.formula) == str(nnf(spec.formula)):  # no eventuality to strengthen
         return plan_for(spec)
     t0 = time.perf_counter()
     try:
-        tube = plan_for(strong)
+        tube = plan_for(strong, attempt=True)
     except (PlanInfeasibleError, TubeInfeasibleError, TubeTimeoutError) as e:
         # The error's first line, and its first culprit where it lists them ("...:" then "  - ...").
         lines = str(e).splitlines()

@@ -16,10 +16,9 @@
 2. **Local, over the whole horizon** (``stt_rl.plan.ilqr``): iLQR-style iterations on the
    smooth robustness of the whole signal, the temperature annealed towards the monitor's
    max/min, raise the margin.
-3. **Only where nothing so far satisfies the spec**: where a temporal operator nested in
-   another reads further ahead than the sampler's window, MPPI again over a window that sees it
-   whole, free of the warm start (``free_restarts``); then the best plan polished again while
-   that raises it (``repolish``).
+3. **Only where nothing so far satisfies the spec**: MPPI again over a window that sees whole a
+   nested operator reading further ahead than the sampler's, free of the warm start
+   (``free_restarts``); the best plan polished again (``repolish``); sampling from other seeds (``retries``).
 4. **Judged by the monitor** (hard robustness): the best of the restarts and of the stages is
    the reference. Every candidate is an exact rollout of the env's own step with every input
    inside ``input_fraction`` of the input set.
@@ -104,15 +103,18 @@ class PlanSettings:
     ahead than ``window`` (G[1,17] F[0,3]: a window shorter than 3 s never sees a whole one, so
     its own robustness is always optimistic there): MPPI once more with this many restarts, a
     window covering that nested horizon plus one ``stride`` (at most ``free_window_max``), and
-    no pull towards the warm start, whose rhythm may be one the dynamics cannot follow (the
-    MILP's centre may visit every 2.6 s at 1 m where a hanging pole allows 0.75 m every 3 s).
-    Then each such plan is polished, free of the warm start too. 0: off."""
+    no pull towards the warm start, whose rhythm the dynamics may not follow (the MILP's centre
+    visiting every 2.6 s at 1 m, a hanging pole 0.75 m every 3 s); each polished free of it. 0: off."""
     free_window_max: float = 6.0
     """Longest window of that second sampling, seconds (its cost grows with the window)."""
     repolish: int = 4
     """Where no plan of the first stages satisfies the spec: at most this many more polishes of
     the best plan (each restarts the temperature schedule), while each raises its robustness
     (0: none). A spec whose first plans satisfy it never runs them."""
+    retries: int = 2
+    """Where no plan of the stages above satisfies the spec: MPPI again from up to this many other
+    seeds until one does, each round joined and polished (0: none). A slew near the torque limit
+    missed with one seed's plans was met with another's."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
@@ -423,16 +425,15 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # robustness (the dynamics-agnostic plan's): a system that can follow the MILP's centre
         # needs no search.
         sampling = not (rt > 0 and rt >= st.accept_share * max(r0, 0.0))
-    if sampling:
-        Xm, Zm = sample(st.seed, g)
+
+    def sampled_round(seed: int) -> list:
+        """Stage 1, MPPI from ``seed``, and 1b: each sampled plan tracking the (smoothed) warm start
+        from where it has joined it (a swing-up found by sampling, then the MILP's calm path, not
+        the sampler's jitter: cartpole_swingup_tour_30s no plan at -0.052 without, 0.086 with)."""
+        Xm, Zm = sample(seed, g)
         Xm, Zm = np.asarray(Xm), np.asarray(Zm)
-        sampled = [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
-        cands += sampled
+        out = [(judge(Xm[i]), Xm[i], Zm[i]) for i in range(st.restarts)]
         if st.track_iterations > 0 and st.join > 0:
-            # Stage 1b: from each sampled plan, track the (smoothed) warm start from the time the
-            # plan has joined it (a swing-up found by sampling, then the MILP's calm path instead
-            # of the sampler's jitter around it: a balanced pole that wobbles misses tight goals;
-            # cartpole_swingup_tour_30s: no plan at -0.052 without, 0.086 with).
             def joined(ck):
                 (_, Xc, Zc), k = ck
                 wt = (np.arange(T + 1) >= k).astype(np.float32)
@@ -440,18 +441,23 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
                                     wt)
                 return np.asarray(Xj), np.asarray(Zj)
 
-            joins = [(c, join_step(c[1])) for c in sampled]  # (sampled plan, its join step or None)
-            for Xj, Zj in host_map(joined, [ck for ck in joins if ck[1] is not None]):
-                cands.append((judge(Xj), Xj, Zj))
+            joins = [(c, join_step(c[1])) for c in out[:st.restarts]]  # (sampled plan, its join step or None)
+            out += [(judge(Xj), Xj, Zj) for Xj, Zj in host_map(joined, [ck for ck in joins if ck[1] is not None])]
+        return out
+
+    def polished(starts) -> list:
+        return [(judge(Xp), Xp, Zp) for Xp, Zp in host_map(lambda c: polish(c[1], c[2]), starts)] \
+            if st.refine_iterations > 0 else []
+
+    if sampling:
+        cands += sampled_round(st.seed)
+        sampled = cands[1 if st.track_iterations > 0 else 0:][:st.restarts]
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)
     # but a tracked plan far below every sampled one (a swing-up the tracking did not find; one
     # a little below may still polish best: cartpole_upright_either_side's -0.26 -> 0.124).
-    if st.refine_iterations > 0:
-        worst = min(c[0] for c in sampled) - rs if sampling else -math.inf
-        starts = [c for i, c in enumerate(cands) if not (i == 0 and st.track_iterations > 0 and c[0] < worst)]
-        for Xp, Zp in host_map(lambda c: polish(c[1], c[2]), starts):
-            cands.append((judge(Xp), Xp, Zp))
+    worst = min(c[0] for c in sampled) - rs if sampling else -math.inf
+    cands += polished([c for i, c in enumerate(cands) if not (i == 0 and st.track_iterations > 0 and c[0] < worst)])
     failing = not max(c[0] for c in cands) > 0  # the stages below run only where nothing satisfies the spec
     if progs.free and failing:
         # Stage 3, where nothing satisfies the spec and a nested window outreaches the sampler's
@@ -462,20 +468,28 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         found = list(zip(np.asarray(Xf), np.asarray(Zf)))
         cands += [(judge(Xc), Xc, Zc) for Xc, Zc in found]
         if st.refine_iterations > 0:
-            for Xp, Zp in host_map(lambda c: polish(c[0], c[1], free), found):
-                cands.append((judge(Xp), Xp, Zp))
-    if failing and st.refine_iterations > 0:
-        # Stage 4: the best plan polished again, its temperature schedule restarted, while that
-        # raises it (PlanSettings.repolish): a plan near the boundary keeps climbing (the hanging
-        # shuttle's free plan 0.029 -> 0.049 -> 0.064 in two rounds).
-        r, Xc, Zc = max(cands, key=lambda c: c[0])
-        for _ in range(st.repolish):
+            cands += [(judge(Xp), Xp, Zp) for Xp, Zp in host_map(lambda c: polish(c[0], c[1], free), found)]
+
+    def repolish(found) -> list:
+        """Stage 4 (PlanSettings.repolish): the best of ``found`` polished again while that raises it
+        (the hanging shuttle's free plan 0.029 -> 0.049 -> 0.064 in two rounds)."""
+        (r, Xc, Zc), out = max(found, key=lambda c: c[0]), []
+        for _ in range(st.repolish if st.refine_iterations > 0 else 0):
             Xp, Zp = polish(Xc, Zc, np.zeros_like(pull_w) if progs.free else pull_w)
-            rp = judge(Xp)
-            cands.append((rp, Xp, Zp))
-            if not rp > r + 1e-3 * rs:
+            out.append((judge(Xp), Xp, Zp))
+            if not out[-1][0] > r + 1e-3 * rs:
                 break
-            r, Xc, Zc = rp, Xp, Zp
+            r, Xc, Zc = out[-1]
+        return out
+
+    if failing:
+        cands += repolish(cands)
+    for k in range(st.retries):  # Stage 5 (PlanSettings.retries)
+        if max(c[0] for c in cands) > 0:
+            break
+        found = sampled_round(st.seed + 2 + k)
+        found += polished(found)
+        cands += found + repolish(found)
     rho = np.asarray([c[0] for c in cands])
     best = int(np.argmax(rho))
     _, X, Z = cands[best]

@@ -74,7 +74,7 @@ def plan_whole(plan_for: Callable, spec, *, dwell: float, slack: float, dt: floa
                times: int = 2):
     """The whole plan of a training run: ``plan_with_dwell`` (where ``dwell`` > 0 seconds; else
     ``plan_for(spec)``) from the initial set's centre, then ``replan_from_worst`` up to ``times``
-    times. ``plan_for(spec, reference=None, variables=None, start=None)``: one ``plan_tube``."""
+    times. ``plan_for(spec, reference=None, variables=None, start=None, attempt=False)``: one ``plan_tube``."""
     def plan_from(start=None):
         at = functools.partial(plan_for, start=start)
         return at(spec) if dwell <= 0 else plan_with_dwell(at, spec, dwell, slack, dt, until)
