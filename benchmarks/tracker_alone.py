@@ -77,7 +77,9 @@ def tracker_alone(config: str, episodes: int = 1000, seed: int = 0, plan: dict |
             return tracker_alone(config, episodes, seed, None, overrides)
     try:
         return _tracker_alone(config, episodes, seed, overrides)
-    except task_mod.USER_ERRORS as e:  # the planner's or the MILP's verdict: a row, not the batch's end
+    except (plan_mod.PlanInfeasibleError, task_mod.TubeInfeasibleError, task_mod.TubeTimeoutError) as e:
+        # the planner's or the MILP's verdict on the spec: a row, not the batch's end (a bad config
+        # or override still stops it)
         lines = str(e).splitlines()
         return {"config": config, "tracker": None, "why": f"{type(e).__name__}: {lines[0] if lines else e}",
                 "error": str(e)}

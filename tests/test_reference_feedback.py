@@ -168,6 +168,10 @@ def test_the_tracker_alone_benchmarks_planner_overrides():
     from stt_rl.config_io import ConfigError
     with pytest.raises(ConfigError, match="nope"):  # --override reaches the config's loader
         tracker_alone(QUICKSTART, episodes=4, overrides=("tube.nope=1",))
+    # the planner's verdict on a spec is that config's row, not the batch's end
+    bad = os.path.join(ROOT, "benchmarks", "spec_suite", "heldout", "infeasible", "sc_too_fast.toml")
+    r = tracker_alone(bad, episodes=4, plan={"retries": 0})
+    assert r["tracker"] is None and r["why"].startswith("PlanInfeasibleError: no plan within") and "w1" in r["error"]
 
 
 @settings(max_examples=30, deadline=None)
