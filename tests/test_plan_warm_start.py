@@ -160,3 +160,30 @@ def test_blended_warm_start_starts_at_the_initial_state_and_stays_in_the_tube(cx
     d = np.linalg.norm(g[:, :2] - centre, axis=1)
     bound = (1 - gain) ** np.arange(steps + 1) * d[0]
     assert np.all(d <= bound + 1e-9)
+
+
+def test_the_warm_starts_full_solve_gets_its_own_time_limit_and_an_attempt_none(monkeypatch):
+    """After the node limit: the full solve with WARM_START_TIME_LIMIT where the settings give no
+    time_limit, the settings' own where they do; a planning aid's attempt (the dwell's stronger
+    spec) stops at the node limit (the control flow of plan._milp, the solver stubbed)."""
+    import stt_rl.plan as P
+    from stt_rl.tubes.errors import TubeTimeoutError
+
+    calls = []
+
+    def fake(spec, **kw):
+        calls.append(kw)
+        if kw.get("node_limit"):
+            raise TubeTimeoutError("node limit")
+        return "tube"
+
+    monkeypatch.setattr(P, "synthesize", fake)
+    assert P._milp("spec", "rect", {"dt": 0.1}) == "tube"
+    assert calls[0]["node_limit"] == P.WARM_START_NODES and calls[1]["time_limit"] == P.WARM_START_TIME_LIMIT
+    calls.clear()
+    assert P._milp("spec", "rect", {"dt": 0.1, "time_limit": 5.0}) == "tube"
+    assert calls[1]["time_limit"] == 5.0
+    calls.clear()
+    with pytest.raises(TubeTimeoutError):
+        P._milp("spec", "rect", {"dt": 0.1}, attempt=True)
+    assert len(calls) == 1

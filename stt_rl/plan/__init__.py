@@ -55,7 +55,14 @@ the warm start needs the MILP's logic (which region, which side, when), not a pr
 HiGHS finds its solutions early and spends the rest proving them (a 30 s passage: the optimum at
 node 313, the proof at 8584, 15.4 s; the 50 s door shuttle: 2% off the optimum at node 1146, the
 proof at 3194). A node limit, not a time limit: the same warm start on every machine. With no
-solution by then, the MILP runs to its own limits."""
+solution by then, the MILP runs on (``WARM_START_TIME_LIMIT``)."""
+
+
+WARM_START_TIME_LIMIT = 90.0
+"""Seconds the warm start's MILP gets after its node limit, where the config sets no
+``tube.time_limit`` (the synthesizer's own default is 30 s): a 1938-binary MILP (a three-stop
+tour between four disks) found its tube within 30 s on the 2-core CPU and none on a GPU host's
+CPU, four runs at a time there; the warm start has no other way to a plan."""
 
 
 FINER_KNOTS = 4
@@ -93,6 +100,8 @@ def _milp(spec, shape: str, kw: dict, attempt: bool = False):
         except TubeTimeoutError:
             if attempt:
                 raise
+        # the full solve, with the warm start's own time limit unless the config sets one
+        kw = {"time_limit": WARM_START_TIME_LIMIT, **kw}
     return synthesize(spec, shape=shape, verify=False, **kw)
 
 

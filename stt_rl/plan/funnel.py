@@ -171,7 +171,7 @@ class _Above:
         if rows.size == 0:
             return c
         # Already tight (a target with no steep drop there): nothing to gain.
-        above = self.fine[rows] @ c - want[rows]
+        above = A_loc @ c[:k] + A_fix @ c[k:] - want[rows]
         if not np.any(above > START_SLACK * np.max(np.abs(want[rows]), axis=0, initial=0.0) + 1e-9):
             return c
         out = c.copy()
