@@ -1,6 +1,7 @@
 """The warm start's MILP (plan._warm_start_milp): first with plan.WARM_START_NODES nodes, its
-best solution so far taken; with none by then, again to the MILP's own limits; a node limit the
-settings give is theirs (one solve)."""
+best solution so far taken; with none by then, again with plan.WARM_START_TIME_LIMIT (or the
+settings' own time limit); a node limit the settings give is theirs (one solve); a planning aid's
+attempt stops at the node limit."""
 import math
 
 import numpy as np
@@ -15,14 +16,15 @@ from stt_rl.tubes.errors import TubeTimeoutError
 def calls(monkeypatch):
     seen = []
 
-    def fake(spec, *, shape, verify, node_limit=None, **kw):
+    def fake(spec, *, shape, verify, node_limit=None, time_limit=None, **kw):
         seen.append(node_limit)
+        fake.time_limits.append(time_limit)
         assert verify is False and shape == "rect" and kw == {"dt": 0.1}
         if fake.fail_first and len(seen) == 1:
             raise TubeTimeoutError("no solution yet")
         return "tube"
 
-    fake.fail_first = False
+    fake.fail_first, fake.time_limits = False, []
     monkeypatch.setattr(plan, "synthesize", fake)
     return seen, fake
 
@@ -38,6 +40,18 @@ def test_the_own_limits_when_the_cap_finds_nothing(calls):
     fake.fail_first = True
     assert plan._warm_start_milp("spec", "rect", {"dt": 0.1}) == "tube"
     assert seen == [plan.WARM_START_NODES, None]
+    assert fake.time_limits == [None, plan.WARM_START_TIME_LIMIT]  # the warm start's own, not 30 s
+    seen.clear(), fake.time_limits.clear()
+    assert plan._warm_start_milp("spec", "rect", {"dt": 0.1, "time_limit": 5.0}) == "tube"
+    assert fake.time_limits == [5.0, 5.0]  # the settings' own time limit
+
+
+def test_an_attempt_stops_at_the_node_limit(calls):
+    seen, fake = calls
+    fake.fail_first = True
+    with pytest.raises(TubeTimeoutError):
+        plan._warm_start_milp("spec", "rect", {"dt": 0.1}, attempt=True)
+    assert seen == [plan.WARM_START_NODES]
 
 
 def test_a_node_limit_of_the_settings_is_theirs(calls):
@@ -161,29 +175,3 @@ def test_blended_warm_start_starts_at_the_initial_state_and_stays_in_the_tube(cx
     bound = (1 - gain) ** np.arange(steps + 1) * d[0]
     assert np.all(d <= bound + 1e-9)
 
-
-def test_the_warm_starts_full_solve_gets_its_own_time_limit_and_an_attempt_none(monkeypatch):
-    """After the node limit: the full solve with WARM_START_TIME_LIMIT where the settings give no
-    time_limit, the settings' own where they do; a planning aid's attempt (the dwell's stronger
-    spec) stops at the node limit (the control flow of plan._milp, the solver stubbed)."""
-    import stt_rl.plan as P
-    from stt_rl.tubes.errors import TubeTimeoutError
-
-    calls = []
-
-    def fake(spec, **kw):
-        calls.append(kw)
-        if kw.get("node_limit"):
-            raise TubeTimeoutError("node limit")
-        return "tube"
-
-    monkeypatch.setattr(P, "synthesize", fake)
-    assert P._milp("spec", "rect", {"dt": 0.1}) == "tube"
-    assert calls[0]["node_limit"] == P.WARM_START_NODES and calls[1]["time_limit"] == P.WARM_START_TIME_LIMIT
-    calls.clear()
-    assert P._milp("spec", "rect", {"dt": 0.1, "time_limit": 5.0}) == "tube"
-    assert calls[1]["time_limit"] == 5.0
-    calls.clear()
-    with pytest.raises(TubeTimeoutError):
-        P._milp("spec", "rect", {"dt": 0.1}, attempt=True)
-    assert len(calls) == 1
