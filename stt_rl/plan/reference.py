@@ -113,8 +113,7 @@ class PlanSettings:
     (0: none). A spec whose first plans satisfy it never runs them."""
     retries: int = 2
     """Where no plan of the stages above satisfies the spec: MPPI again from up to this many other
-    seeds until one does, each round joined and polished (0: none). A slew near the torque limit
-    missed with one seed's plans was met with another's."""
+    seeds until one does, each joined and polished (0: none; a near-limit slew missed on one seed)."""
     refine_iterations: int = 60
     """iLQR iterations over the whole horizon after MPPI (0: none)."""
     tau: tuple = (0.1, 0.003)
