@@ -305,8 +305,9 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         # robustness 0.0099 from one seed, its tracker's closed loops outside the spec, and with
         # room from another.
         for k in range(settings.retries if reference is None else 0):
-            print(f"note: {e}; planning again from seed {settings.seed + 100 * (k + 1)}", file=sys.stderr)
-            alt = plan_reference(spec, system, guess, dataclasses.replace(settings, seed=settings.seed + 100 * (k + 1)),
+            seed = settings.seed + 100 * (k + 1)
+            print(f"note: {e}; planning again from seed {seed}", file=sys.stderr)
+            alt = plan_reference(spec, system, guess, dataclasses.replace(settings, seed=seed),
                                  tracked=tvars, until=until, programs=programs)
             if not alt.robustness > 0:
                 continue

@@ -444,13 +444,15 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
             out += [(judge(Xj), Xj, Zj) for Xj, Zj in host_map(joined, [ck for ck in joins if ck[1] is not None])]
         return out
 
-    def polished(starts) -> list:
-        return [(judge(Xp), Xp, Zp) for Xp, Zp in host_map(lambda c: polish(c[1], c[2]), starts)] \
+    def polished(starts, pull=pull_w) -> list:
+        """Each of ``starts`` (robustness, X, Z) polished (``polish``), judged."""
+        return [(judge(Xp), Xp, Zp) for Xp, Zp in host_map(lambda c: polish(c[1], c[2], pull), starts)] \
             if st.refine_iterations > 0 else []
 
     if sampling:
-        cands += sampled_round(st.seed)
-        sampled = cands[1 if st.track_iterations > 0 else 0:][:st.restarts]
+        found = sampled_round(st.seed)
+        sampled = found[:st.restarts]
+        cands += found
     # The polish starts from the tracked plan when it was enough, else from every plan found
     # (polishing only the best two cost the cart-pole's fast swing-up 0.168 -> 0.064 of margin)
     # but a tracked plan far below every sampled one (a swing-up the tracking did not find; one
@@ -464,10 +466,8 @@ def plan_reference(spec, system: System, guess, settings: PlanSettings = PlanSet
         # the warm start, and each plan polished free of it (pull weights zero).
         free = np.zeros_like(pull_w)
         Xf, Zf = progs.sample(st.seed + 1, g, rs, free, program="free")
-        found = list(zip(np.asarray(Xf), np.asarray(Zf)))
-        cands += [(judge(Xc), Xc, Zc) for Xc, Zc in found]
-        if st.refine_iterations > 0:
-            cands += [(judge(Xp), Xp, Zp) for Xp, Zp in host_map(lambda c: polish(c[0], c[1], free), found)]
+        found = [(judge(Xc), Xc, Zc) for Xc, Zc in zip(np.asarray(Xf), np.asarray(Zf))]
+        cands += found + polished(found, free)
 
     def repolish(found) -> list:
         """Stage 4 (PlanSettings.repolish): the best of ``found`` polished again while that raises it

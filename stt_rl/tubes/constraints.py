@@ -338,7 +338,7 @@ def groups(f) -> list:
     return [f]
 
 
-def _gamma0(geom: Geom, init) -> np.ndarray:
+def gamma0(geom: Geom, init) -> np.ndarray:
     """The tube functions at t = 0 of the smallest Gamma(0) that holds the initial box."""
     lo = np.array([init[v][0] for v in geom.tvars])
     hi = np.array([init[v][1] for v in geom.tvars])
@@ -350,7 +350,7 @@ def _gamma0(geom: Geom, init) -> np.ndarray:
 def initial_conflict(comp: Compiler, geom: Geom, init) -> tuple[Con, float] | None:
     """A literal required at t = 0 unconditionally that fails somewhere on the initial set
     (Gamma(0) holds it, so no tube can satisfy it), with its worst case there; or None."""
-    P0 = _gamma0(geom, init)
+    P0 = gamma0(geom, init)
     for con in comp.cons:
         if con.act is None and con.s <= 1e-12:
             g = float(con.lit.alpha @ P0 + con.lit.beta)
@@ -363,7 +363,7 @@ def prune_initial(comp: Compiler, geom: Geom, init) -> None:
     """Gamma(0) contains the initial set, so a conditional literal at t = 0 that fails on the
     initial set can never be chosen: fix its binary to 0 (implied, so sound; it removes branches
     such as the !S side of S -> ... when the tube starts on S)."""
-    P0 = _gamma0(geom, init)
+    P0 = gamma0(geom, init)
     for con in comp.cons:
         if con.act is not None and con.s <= 1e-12 and float(con.lit.alpha @ P0 + con.lit.beta) <= 1e-6:
             comp.zero.append(con.act)

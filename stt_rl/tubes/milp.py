@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import Basis
-from .constraints import Compiler, Geom
+from .constraints import Compiler, Geom, gamma0
 from .errors import TubeInfeasibleError, TubeSettingsError, TubeTimeoutError
 from .settings import SynthesisSettings
 
@@ -396,15 +396,14 @@ def false_error(groups, false_groups, horizon) -> TubeInfeasibleError:
                                [(str(groups[g]), (0.0, horizon)) for g in sorted(set(false_groups))])
 
 
-def initial_error(groups, con, worst, init, shape: str = "rect") -> TubeInfeasibleError:
-    """A literal required at t = 0 that fails on the initial set (for a ball tube: on the
-    smallest ball that holds the initial box, which the message names)."""
-    if shape == "ball":
-        lo = np.array([v[0] for v in init.values()])
-        hi = np.array([v[1] for v in init.values()])
-        radius = 0.5 * float(np.linalg.norm(hi - lo))
+def initial_error(groups, con, worst, init, geom: Geom | None = None) -> TubeInfeasibleError:
+    """A literal required at t = 0 that fails on the initial set (for a ball tube, ``geom``'s: on
+    the smallest ball that holds the initial box, Gamma(0) of ``initial_conflict``, which the
+    message names)."""
+    if geom is not None and geom.shape == "ball":
+        radius = float(gamma0(geom, init)[-1])
         where = (f"on the smallest ball that holds the initial set {init} (radius {radius:.4g} over "
-                 f"({', '.join(init)}), a ball tube's Gamma(0))")
+                 f"({', '.join(geom.tvars)}), a ball tube's Gamma(0))")
         hint = (". The ball is wider than the box it holds, in every variable: a rect tube (tube.shape = "
                 "\"rect\"), a ball over fewer variables (tube.variables) or a smaller initial set may fit")
     else:

@@ -70,7 +70,7 @@ def synthesize(spec, settings: SynthesisSettings | None = None, *, verify: bool 
     if init:
         conflict = initial_conflict(comp, geom, init)
         if conflict is not None:
-            raise initial_error(gs, *conflict, init, st.shape)
+            raise initial_error(gs, *conflict, init, geom)
         prune_initial(comp, geom, init)
     unsat = unsatisfiable_choices(comp)
     if unsat:
