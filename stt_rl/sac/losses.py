@@ -30,12 +30,17 @@ def critic_loss(critic, critic_params, obs, action, target):
     return 0.5 * jnp.sum(jnp.mean((q - target) ** 2, axis=-1)), jnp.mean(q)
 
 
-def actor_loss(actor, critic, actor_params, critic_params, obs, eps, alpha):
-    """E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi(.|s) reparameterised: (loss, log pi)."""
+def actor_loss(actor, critic, actor_params, critic_params, obs, eps, alpha, reg: float = 0.0):
+    """E[alpha log pi(a|s) - min_i Q_i(s, a)] + reg |Q| E[|tanh(mu(s))|^2], a ~ pi(.|s)
+    reparameterised (|Q|: the batch's mean, held fixed; reg = 0 drops the pull): (loss, log pi)."""
     mean, log_std = actor.apply(actor_params, obs)
     action, logp = squashed_sample(mean, log_std, eps)
     q = jnp.min(critic.apply(critic_params, obs, action), axis=0)
-    return jnp.mean(alpha * logp - q), logp
+    loss = jnp.mean(alpha * logp - q)
+    if reg:
+        pull = jnp.mean(jnp.sum(jnp.tanh(mean) ** 2, axis=-1))
+        loss = loss + reg * lax.stop_gradient(jnp.mean(jnp.abs(q))) * pull
+    return loss, logp
 
 
 def alpha_loss(log_alpha, logp, target_entropy: float):

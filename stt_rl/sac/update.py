@@ -41,6 +41,7 @@ class Learner(NamedTuple):
     gamma: float
     tau: float
     target_entropy: float
+    actor_reg: float = 0.0
 
 
 class SACParams(NamedTuple):
@@ -90,7 +91,7 @@ def sac_update(learner: Learner, p: SACParams, batch: Batch, eps_pi, eps_next,
     cp = optax.apply_updates(p.critic, c_upd)
 
     (a_loss, logp), a_grad = jax.value_and_grad(
-        lambda ap: losses.actor_loss(actor, critic, ap, cp, batch.obs, eps_pi, alpha), has_aux=True)(p.actor)
+        lambda ap: losses.actor_loss(actor, critic, ap, cp, batch.obs, eps_pi, alpha, learner.actor_reg), has_aux=True)(p.actor)
     a_grad = mean_over_devices(a_grad)
     a_upd, a_opt = learner.actor_tx.update(a_grad, p.actor_opt, p.actor)
     ap = optax.apply_updates(p.actor, a_upd)
