@@ -3,7 +3,7 @@
     python benchmarks/residual.py --config benchmarks/spec_suite/heldout/tb_any_heading_near_walls.toml
     python benchmarks/residual.py --config benchmarks/spec_suite/heldout/tb_xy_only.toml --plan blend=0 \
         --plan replan=0 --variant - --variant "sac.reward_normalize=false aids.tube_starts=0.9" --jobs 4
-    python benchmarks/residual.py --config CFG --tracker-gain 0.3 --out OUT.json
+    python benchmarks/residual.py --config CFG --tracker-gain 0.3 --out OUT.json --keep RUNS_DIR
 
 Each (config, variant) pair is one training run of the config (a minimal config: the defaults do
 the rest) with the variant's ``section.key=value`` overrides ("-": none), ``--seeds`` seeds vmapped
@@ -19,6 +19,7 @@ and its checkpoint time. The README's "Training the correction" rows come from t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -110,13 +111,14 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--timeout", type=float, default=900.0, help="seconds a run (default 900)")
     p.add_argument("--out", help="results JSON")
+    p.add_argument("--keep", help="keep the run directories under this folder (default: a temporary one)")
     p.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--run-dir", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     args.variant = args.variant or ["-"]
     if args.one:
         _one(args)
-    with tempfile.TemporaryDirectory() as work:
+    with (contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory()) as work:
         pairs = [(c, v) for c in args.config for v in args.variant]
         with ThreadPoolExecutor(max(args.jobs, 1)) as pool:
             rows = list(pool.map(lambda icv: run_pair(icv[0], *icv[1], args, work), enumerate(pairs)))
