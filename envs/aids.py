@@ -279,7 +279,7 @@ def reference_tracker(tube: Any, state_names: Sequence[str], dt: float, num_step
     return Tracker(got[0], inputs.astype(np.float32), G[j].astype(np.float32))
 
 
-def tracked_input(tracker: Tracker, input_set: Any, x, step, action, scale: float = 1.0):
+def tracked_input(tracker: Tracker, input_set: Any, x, step, action):
     """u = sat(sat(u*(k) - K(k) (x - x*(k))) + u_pi) of states x [..., n] at steps `step` [...]
     (clipped to [0, K]) for policy actions [..., m] in [-1, 1]^m: the tracker's input saturated
     onto the input set, plus the action's own input about the set's centre (``to_physical``
@@ -289,7 +289,7 @@ def tracked_input(tracker: Tracker, input_set: Any, x, step, action, scale: floa
     e = x - jnp.asarray(tracker.states)[k]
     u_fb = jnp.asarray(tracker.inputs)[k] - jnp.einsum("...mn,...n->...m", jnp.asarray(tracker.gains)[k], e)
     centre = input_set.to_physical(jnp.zeros(action.shape[-1:], jnp.float32))
-    return input_set.saturate(input_set.saturate(u_fb) + scale * (input_set.to_physical(action) - centre))
+    return input_set.saturate(input_set.saturate(u_fb) + input_set.to_physical(action) - centre)
 
 
 class ReferenceFeedback(Wrapper):
@@ -300,9 +300,8 @@ class ReferenceFeedback(Wrapper):
     agent learns what that linear tracker misses. Wraps the physical env, in training and in
     evaluation alike (it is part of the controller; an exported policy applies it too)."""
 
-    def __init__(self, env: Env, tracker: Tracker, scale: float = 1.0):
+    def __init__(self, env: Env, tracker: Tracker):
         super().__init__(env)
-        self.scale = float(scale)
         n, m = len(env.state_names), int(env.action_size)
         K = int(env.num_steps)
         if tracker.states.shape != (K + 1, n) or tracker.gains.shape != (K + 1, m, n):
@@ -313,7 +312,7 @@ class ReferenceFeedback(Wrapper):
 
     def input_of(self, x, step, action):
         """The physical input that `action` at state x and step `step` applies."""
-        return tracked_input(self.tracker, self.env.input_limit, x, step, action, self.scale)
+        return tracked_input(self.tracker, self.env.input_limit, x, step, action)
 
     def step(self, state, action):
         """The wrapped step with the action that maps onto ``input_of(x, step, action)``."""

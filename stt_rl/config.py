@@ -208,9 +208,11 @@ class SACConfig:
     reward_normalize: Optional[bool] = None
     """The updates learn from r / mean |r| of the warm-up's transitions, fixed at the first update
     (reward_scale): unit-size rewards whatever the tube's width. Default: aids.reference_feedback."""
-    actor_reg: float = 0.0
-    """Weight of the pull of the actor's mean action towards zero (the tracker's own input with
-    aids.reference_feedback): beta |Q| E[|tanh(mu)|^2] added to the actor's loss; 0: off."""
+    actor_reg: Optional[float] = None
+    """beta of the pull of the actor's mean action towards zero, beta |Q| E[|tanh(mu(s))|^2] added
+    to the actor's loss (|Q|: the batch's mean): with aids.reference_feedback, a correction grows
+    only where the critic's gain outweighs it, and the tracker stays elsewhere. 0: off. Default:
+    0.1 with aids.reference_feedback, else 0."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True
@@ -271,9 +273,6 @@ class AidsConfig:
     (``envs.aids.ReferenceFeedback``; residual policy learning). Part of the controller: the
     evaluation and an exported policy apply it too. Needs aids.action_repeat = 1. Default: on
     when the tube carries a reference with its gains (``tube.plan``)."""
-    correction_scale: float = 1.0
-    """With reference_feedback: the policy's correction spans this share of the input set about its
-    centre, u_pi = scale (to_physical(a) - centre) (a bounded residual). Part of the controller."""
     episode_length: Optional[float] = None
     """Seconds: training episodes end after this long, wherever they started, as a truncation (the
     critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes.
@@ -372,7 +371,6 @@ BOUNDS = {sec: {k: bound(v) for k, v in rules.items()} for sec, rules in {
             "max_grad_norm": ">= 0", "obs_scale": "> 0", "num_seeds": ">= 1", "num_devices": ">= 0",
             "actor_starts": ">= 0", "actor_reg": ">= 0"},
     "aids": {"tube_starts": "[0, 1]", "tube_starts_shrink": "[0, 1]", "tube_starts_window": ">= 0",
-             "correction_scale": "(0, 1]",
              "tube_lookahead": "> 0", "episode_length": ">= 0", "action_repeat": ">= 1"},
     "run": {"total_steps": ">= 1", "seed": "[0, 4294967295]", "eval_every": ">= 1",
             "eval_episodes": ">= 1", "final_eval_episodes": ">= 1", "keep_checkpoints": ">= 1",

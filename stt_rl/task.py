@@ -422,7 +422,7 @@ def make_env(cfg: Config, spec, tube, *, training: bool, env_cfg=None):
         if tracker is None:
             raise ConfigError("aids.reference_feedback: the tube carries no planned reference with its "
                               "TVLQR gains (plan it with tube.plan = true)")
-        env = ReferenceFeedback(env, tracker, a.correction_scale)
+        env = ReferenceFeedback(env, tracker)
     if training and a.tube_starts > 0:
         if a.tube_starts_reference and ref is None:
             raise ConfigError("aids.tube_starts_reference: the tube carries no planned reference "

@@ -241,6 +241,36 @@ def test_sac_update_matches_the_losses_by_hand(env, trained):
                  new.target_critic, p.target_critic, new.critic)
 
 
+def test_actor_reg_adds_the_pull_towards_the_zero_action(env, trained):
+    """losses.actor_loss(reg): the loss without it plus reg |Q| E[|tanh(mu)|^2] (numpy, |Q| the
+    batch's mean of min_i Q_i); sac_update with Learner.actor_reg reports that loss, and the pull's
+    gradient moves the mean towards zero (a critic that ignores the action leaves only it)."""
+    from stt_rl.sac import losses, sac_update
+
+    tr, _, _ = trained
+    learner, p, batch, eps_pi, eps_next = _one_update(trained, 7)
+    alpha, reg = jnp.exp(p.log_alpha), 0.3
+    base, _ = losses.actor_loss(tr.actor, tr.critic, p.actor, p.critic, batch.obs, eps_pi, alpha)
+    got, _ = losses.actor_loss(tr.actor, tr.critic, p.actor, p.critic, batch.obs, eps_pi, alpha, reg)
+    mean, log_std = tr.actor.apply(p.actor, batch.obs)
+    a = np.tanh(np.asarray(mean) + np.exp(np.asarray(log_std)) * np.asarray(eps_pi))
+    q = np.min(np.asarray(tr.critic.apply(p.critic, batch.obs, jnp.asarray(a))), axis=0)
+    want = float(base) + reg * np.mean(np.abs(q)) * np.mean(np.sum(np.tanh(np.asarray(mean)) ** 2, axis=-1))
+    np.testing.assert_allclose(float(got), want, rtol=1e-5)
+    _, m = sac_update(learner._replace(actor_reg=reg), p, batch, eps_pi, eps_next)
+    new = sac_update(learner._replace(actor_reg=reg), p, batch, eps_pi, eps_next)[0]
+    a_loss, _ = losses.actor_loss(tr.actor, tr.critic, p.actor, new.critic, batch.obs, eps_pi, alpha, reg)
+    np.testing.assert_allclose(float(m["actor_loss"]), float(a_loss), rtol=1e-5)
+
+    flat = lambda params, obs, act: jnp.ones((2,) + act.shape[:-1])  # noqa: E731 -- Q = 1 whatever the action
+    critic = type("Flat", (), {"apply": staticmethod(flat)})()
+    grad = jax.grad(lambda ap: losses.actor_loss(tr.actor, critic, ap, None, batch.obs, eps_pi, 0.0, reg)[0])(p.actor)
+    stepped = jax.tree.map(lambda w, g: w - 1e-2 * g, p.actor, grad)
+    before = np.mean(np.tanh(np.asarray(tr.actor.apply(p.actor, batch.obs)[0])) ** 2)
+    after = np.mean(np.tanh(np.asarray(tr.actor.apply(stepped, batch.obs)[0])) ** 2)
+    assert before > 1e-4 and after < before
+
+
 def test_a_critic_burn_in_keeps_the_actor_and_the_temperature(env, trained):
     """sac_update(train_actor=False) (sac.actor_starts) moves the critic exactly as a full update
     does and leaves the actor, its optimizer and the temperature as they were."""
