@@ -103,6 +103,9 @@ class TubeConfig:
     """The sampling period the guarantee is for (default: the env's dt)."""
     max_witnesses: Optional[int] = None
     """Candidate witness windows per eventually/until chunk."""
+    witness_room: Optional[float] = None
+    """Share of an eventually/until window left to its witness (``stt_rl.tubes.SynthesisSettings``;
+    default 0; the planner's warm start retries an infeasible MILP with 0.5)."""
     smoothness: Optional[float] = None
     """Weight of the L1 second-difference regulariser."""
     width_weight: Optional[float] = None

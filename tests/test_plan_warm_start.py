@@ -118,6 +118,35 @@ def test_no_tube_with_the_automatic_knots_then_finer_knots_and_wider_ranges():
         plan._warm_start_milp(spec, "rect", {"dt": 0.1, "segments": 13})
 
 
+SHUTTLE = """[spec]
+variables = ["x", "y", "theta"]
+horizon = 15.0
+formula = "G[0,12] F[0,2.5] (x >= 9) & G[0,12] F[0,2.5] (x <= 5) & G[0,15] in(W)"
+regions = { W = { x = [0, 14], y = [0, 8] } }
+initial = { x = [6, 8], y = [3, 5], theta = [-0.5, 0.5] }
+"""
+
+
+def test_two_recurrences_with_one_window_get_room_for_their_witnesses():
+    """G[0,12] F[0,2.5] of two exclusive literals (held-out tb_short_window_shuttle): chunked as
+    long as the window allows (2.4 s), each chunk has one 0.1 s witness slot, the same for both,
+    so no tube has them, even with the finer knots; with plan.FINER_WITNESS_ROOM of the window
+    left to the witnesses the warm start's second MILP finds one, and tubes.verify certifies it."""
+    from stt_rl.stl import spec_from_toml
+    from stt_rl.tubes import synthesize, verify
+    from stt_rl.tubes.errors import TubeInfeasibleError
+    spec = spec_from_toml(SHUTTLE)
+    finer = plan._finer_settings(spec, {"dt": 0.1})
+    assert finer["witness_room"] == plan.FINER_WITNESS_ROOM
+    with pytest.raises(TubeInfeasibleError):
+        synthesize(spec, shape="rect", verify=False, **{**finer, "witness_room": 0.0})
+    tube = plan._warm_start_milp(spec, "rect", {"dt": 0.1})
+    assert tube.basis.segments == finer["segments"]
+    assert float(verify(tube, spec, dt=0.1)) > 0
+    # a room the config sets is kept
+    assert plan._finer_settings(spec, {"dt": 0.1, "witness_room": 0.2})["witness_room"] == 0.2
+
+
 # ------------------------------------------------------------------ the blended warm start's path
 
 class _Tube:

@@ -4,6 +4,7 @@ trajectories per tube, with corners, faces and bang-bang switching among them, j
 stt_rl.stl.robustness at the dt the tube was synthesized for."""
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings, strategies as st
 
 from stt_rl.stl import robustness, samples_needed, spec_from_dict
 from stt_rl.tubes import TubeInfeasibleError, synthesize
@@ -165,3 +166,29 @@ def test_checks_have_teeth_widened_tube_fails():
     assert verify(bad, spec) < 0
     with pytest.raises(AssertionError):
         _check(bad.with_margin(-1.0), spec, 0.1, 3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(s=st.floats(0, 5), length=st.floats(0, 20), a=st.floats(0, 5), width=st.floats(0, 8),
+       room=st.sampled_from([0.0, 0.1, 0.5, 0.9]), dt=st.sampled_from([0.05, 0.1, 0.25]))
+def test_witness_chunks_cover_the_interval_and_keep_their_room(s, length, a, width, room, dt):
+    """constraints.Compiler._witness_plan (tubes.SynthesisSettings.witness_room): the chunks tile
+    [s, e]; every candidate witness window of a chunk [cs, ce] lies in [ce + a, cs + b], so one
+    witness serves every t of the chunk (soundness); for a window longer than dt where [s, e]
+    needs several chunks, each
+    leaves its witnesses a range of at least dt and of min(room (b - a), b - a - dt)."""
+    from stt_rl.tubes.basis import Basis
+    from stt_rl.tubes.constraints import Compiler
+    assume(width > dt + 1e-6)  # a shorter window has sample-time witnesses, no chunks
+    e, b = s + length, a + width
+    comp = Compiler(None, Basis("bspline", 3, 10, 40.0), 0.5, dt, 6, "paper", 1.0, room)
+    plan = comp._witness_plan(s, e, a, b, "f", 0)
+    assert abs(plan[0][0] - s) < 1e-9 and abs(plan[-1][1] - e) < 1e-9
+    for (cs, ce, wins), nxt in zip(plan, plan[1:] + [None]):
+        if nxt is not None:
+            assert abs(ce - nxt[0]) < 1e-9
+        for w0, w1 in wins:
+            assert w0 >= ce + a - 1e-9 and w1 <= cs + b + 1e-9 and w1 >= w0
+        if len(plan) > 1:
+            assert (cs + b) - (ce + a) >= min(room * (b - a), b - a - dt) - 1e-9
+            assert (cs + b) - (ce + a) >= dt - 1e-9

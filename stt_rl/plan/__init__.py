@@ -68,6 +68,10 @@ CPU, four runs at a time there; the warm start has no other way to a plan."""
 FINER_KNOTS = 4
 """The warm start's second MILP, where the first finds no tube: this many times the knot spans
 (each at least two env steps) and ranges padded by half their width on each side."""
+FINER_WITNESS_ROOM = 0.5
+"""And half of each eventually's window left to its witness (tubes.SynthesisSettings.witness_room,
+unless the config sets it): G[0,12] F[0,2.5] (x >= 9) & G[0,12] F[0,2.5] (x <= 5) compiled with
+one witness slot per 2.4 s chunk put both recurrences' slots at the same times."""
 
 
 def _warm_start_milp(spec, shape: str, kw: dict, attempt: bool = False):
@@ -77,7 +81,8 @@ def _warm_start_milp(spec, shape: str, kw: dict, attempt: bool = False):
     (``FINER_KNOTS``): the MILP's tube holds each literal over whole hull cells, so a spec that
     swings a variable both ways within a short window (G[0,10] F[0,3] w1 >= 0.5 and the same
     for w1 <= -0.5) has no tube with 1 s knots held inside its thresholds, and one with 0.25 s
-    knots and room to overshoot. The error is the first MILP's. ``attempt``: only the node limit
+    knots and room to overshoot; and with room for each witness (``FINER_WITNESS_ROOM``). The
+    error is the first MILP's. ``attempt``: only the node limit
     (a planning aid's spec, ``plan_with_dwell``'s stronger one: where that MILP finds no tube in
     the node limit, the spec's own plan is made instead of a full solve; a 1938-binary MILP for
     a three-stop disk tour ran its whole 30 s time limit there)."""
@@ -119,7 +124,7 @@ def _finer_settings(spec, kw: dict) -> dict | None:
         return None
     ranges = variable_ranges(f, tvars, initial_box(spec, tvars), None)
     bounds = {v: [lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo)] for v, (lo, hi) in ranges.items()}
-    return {**kw, "segments": finer, "bounds": bounds}
+    return {"witness_room": FINER_WITNESS_ROOM, **kw, "segments": finer, "bounds": bounds}
 
 
 BLEND_INSET = 0.1

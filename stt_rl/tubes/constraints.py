@@ -181,8 +181,9 @@ class Compiler:
     binaries fixed to 0, with the reason in ``zero_why``."""
 
     def __init__(self, geom: Geom, basis: Basis, cell: float, dt: float, max_w: int, until: str,
-                 or_cell: float):
+                 or_cell: float, room: float = 0.0):
         self.geom, self.basis, self.cell, self.dt = geom, basis, cell, dt
+        self.room = float(room)
         self.or_cell = or_cell
         self.max_w, self.until = max_w, until
         self.T = basis.horizon
@@ -298,12 +299,14 @@ class Compiler:
         return [k * dt for k in range(k0, k1 + 1)]
 
     def _witness_plan(self, s, e, a, b, f, g):
-        """Chunks [cs, ce] of [s, e] with candidate witness windows inside every [t+a, t+b]."""
+        """Chunks [cs, ce] of [s, e] with candidate witness windows inside every [t+a, t+b]: each
+        chunk at most (b - a)(1 - room) long, and b - a - dt, leaving its witnesses a range."""
         w = self.dt
-        if (b - a) - (e - s) >= w - 1e-12:
+        longest = (b - a) - w if self.room <= 0 else min((b - a) - w, (b - a) * (1.0 - self.room))
+        if longest >= (e - s) - 1e-12:
             chunks = [(s, e)]
         elif b - a > w:
-            L = (b - a) - w
+            L = longest
             n = max(1, math.ceil((e - s) / L - 1e-9))
             ed = np.linspace(s, e, n + 1)
             chunks = list(zip(ed[:-1], ed[1:]))

@@ -71,6 +71,10 @@ class SynthesisSettings:
     """The sampling period (s) the guarantee is for: the environment's step."""
     max_witnesses: int = 6
     """Candidate witness windows per eventually/until chunk."""
+    witness_room: float = 0.0
+    """Share of an eventually/until window [a, b] left to its witness: the times t that share one
+    witness are chunks of length (b - a)(1 - witness_room), at most b - a - dt (0: that longest
+    chunk, one witness slot of dt; two recurrences with the same window then share their slots)."""
     smoothness: float = 0.05
     """Weight of the L1 second-difference regulariser."""
     width_weight: float = 0.0
@@ -145,7 +149,7 @@ class SynthesisSettings:
 
 
 SETTING_KEYS = tuple(f.name for f in dataclasses.fields(SynthesisSettings))
-_FLOATS = ("dt", "smoothness", "width_weight", "time_limit", "mip_gap", "keep_margin")
+_FLOATS = ("dt", "witness_room", "smoothness", "width_weight", "time_limit", "mip_gap", "keep_margin")
 
 
 def _jsonable(v):
@@ -277,6 +281,7 @@ _CHECKS = {
     "eta": lambda k, v, st: _per_var_value(k, v, st, positive=True, allow_none=True),
     "dt": lambda k, v, st: _number(k, v, lo=0.0, lo_open=True, what="a positive number of seconds"),
     "max_witnesses": lambda k, v, st: _integer(k, v, 1, MAX_WITNESSES),
+    "witness_room": lambda k, v, st: _number(k, v, lo=0.0, hi=1.0, hi_open=True),
     "smoothness": lambda k, v, st: _number(k, v, lo=0.0),
     "width_weight": lambda k, v, st: _number(k, v, lo=0.0),
     "target_width": lambda k, v, st: _per_var_value(k, v, st, positive=False, allow_none=False),

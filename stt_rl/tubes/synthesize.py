@@ -61,7 +61,7 @@ def synthesize(spec, settings: SynthesisSettings | None = None, *, verify: bool 
     init = initial_box(spec, tvars)
     B = Basis(st.basis, st.degree, st.segments, T)
     geom = Geom(st.shape, tvars)
-    comp = Compiler(geom, B, st.cell, st.dt, st.max_witnesses, st.until, st.or_cell)
+    comp = Compiler(geom, B, st.cell, st.dt, st.max_witnesses, st.until, st.or_cell, st.witness_room)
     gs = groups(f)
     for gi, g in enumerate(gs):
         comp.node(g, 0.0, 0.0, None, gi)
