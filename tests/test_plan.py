@@ -166,6 +166,53 @@ def test_banded_least_squares_is_lstsq(segments, per_span, seed):
     assert np.allclose(_LeastSquares(basis, t).fit(y), want, atol=1e-9)
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(2, 40), st.integers(0, 2 ** 31 - 1))
+def test_weighted_least_squares_is_lstsq_of_the_weighted_rows(segments, seed):
+    from stt_rl.plan.funnel import _LeastSquares
+    from stt_rl.tubes.basis import Basis
+    basis = Basis("bspline", 3, segments, 2.0)
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 2.0, 2 * segments + 1)
+    y, w = rng.normal(size=(len(t), 2)), rng.uniform(1e-3, 1.0, len(t))
+    want = np.linalg.lstsq(basis.design(t) * np.sqrt(w)[:, None], y * np.sqrt(w)[:, None], rcond=None)[0]
+    assert np.allclose(_LeastSquares(basis, t, w).fit(y), want, atol=1e-7)
+
+
+def test_a_sharp_reversal_at_its_threshold_gets_a_centre_through_the_samples():
+    """tube_around on a spacecraft reference that meets F[0,0.7] (w3 >= peak - 0.012) only at
+    its bang-bang reversal (held-out sc_yaw_reversal_near_limit, a single initial state): the
+    least-squares centre, fitted to the samples and their midpoints, undershoots the corner and
+    its box misses the threshold (the envelope alone left -0.056 there); the centre through the
+    samples (funnel.SHARP_MIDPOINTS) certifies, and verify agrees."""
+    from stt_rl.plan import funnel
+    from stt_rl.plan.reference import Reference
+    from stt_rl.plan.system import system_of
+    from stt_rl.tubes import verify
+    env = envs.dynamics("spacecraft", horizon=1.5)
+    zero = {"w1": [0, 0], "w2": [0, 0], "w3": [0, 0]}
+    sys_ = system_of(env, _spec("G[0,1.5] (abs(w1) <= 0.1)", ("w1", "w2", "w3"), 1.5, zero))
+    T = int(round(1.5 / sys_.dt))
+    u = np.zeros((T, 3), np.float32)
+    u[:6, 2], u[6:, 2] = 595.0, -595.0  # 85% of 700 N m about the 100 kg m^2 axis, reversed at 0.6 s
+    x = [np.zeros(3, np.float32)]
+    for k in range(T):
+        x.append(np.asarray(sys_.step(jnp.asarray(x[-1]), jnp.asarray(u[k])), np.float32))
+    x = np.stack(x)
+    peak = float(x[:, 2].max())
+    spec = _spec(f"F[0,0.7] (w3 >= {peak - 0.012:.6f}) & G[0,1.5] (abs(w1) <= 0.1)", ("w1", "w2", "w3"), 1.5, zero)
+    t = np.arange(T + 1) * sys_.dt
+    rho = float(np.asarray(stl.robustness(spec.formula, x[None], sys_.dt, variables=spec.variables))[0])
+    ref = Reference(t, x, u, rho, 0.85, np.zeros((T, 3, 3), np.float32), sys_.state_names, np.asarray([rho]))
+    basis = funnel.Basis("bspline", 3, T, 1.5)
+    tf = np.sort(np.concatenate([t, 0.5 * (t[1:] + t[:-1])]))
+    xf = np.stack([np.interp(tf, t, x[:, j]) for j in range(3)], -1)
+    fitted = basis.design(t) @ funnel._LeastSquares(basis, tf).fit(xf)
+    assert abs(fitted[6, 2] - x[6, 2]) > 0.006  # the plain fit misses the corner by half the margin
+    tube = funnel.tube_around(ref, spec, sys_, shape="rect", variables=("w1", "w2", "w3"))
+    assert tube.margin > 0 and float(verify(tube, spec, dt=sys_.dt)) >= tube.margin - 1e-6
+
+
 @settings(max_examples=15, deadline=None)
 @given(st.integers(4, 60), st.integers(0, 2 ** 31 - 1), st.floats(0.1, 5.0))
 def test_spline_above_a_target_stays_under_its_local_maximum(segments, seed, jump):

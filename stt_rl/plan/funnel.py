@@ -68,14 +68,16 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
 
 
 class _LeastSquares:
-    """Least-squares fits on ``basis`` at the fixed times ``t``: ``fit(values [len(t), d])`` ->
-    coefficients [n_coef, d], the same solution as numpy's lstsq (the minimum-norm one where the
+    """Least-squares fits on ``basis`` at the fixed times ``t`` (each time's squared error times
+    its ``weights``, default 1): ``fit(values [len(t), d])`` -> coefficients [n_coef, d], the same solution as numpy's lstsq (the minimum-norm one where the
     times are fewer than the coefficients). A B-spline's design rows have degree + 1 nonzeros,
     so the normal equations are banded: factorized once (sparse LU), each fit is a pair of
     triangular solves instead of a dense SVD (1.9 s a fit at 600 spans)."""
 
-    def __init__(self, basis: Basis, t: np.ndarray):
-        self.design = sparse.csr_matrix(basis.design(t))
+    def __init__(self, basis: Basis, t: np.ndarray, weights: np.ndarray | None = None):
+        self.root = None if weights is None else np.sqrt(np.asarray(weights, np.float64))
+        design = basis.design(t)
+        self.design = sparse.csr_matrix(design if self.root is None else design * self.root[:, None])
         self.under = self.design.shape[0] < self.design.shape[1]
         M = self.design @ self.design.T if self.under else self.design.T @ self.design
         try:
@@ -85,6 +87,8 @@ class _LeastSquares:
 
     def fit(self, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, np.float64)
+        if self.root is not None:  # weighted rows: sqrt(w) times both sides
+            values = values * self.root.reshape(-1, *([1] * (values.ndim - 1)))
         if self.lu is not None:
             if self.under:
                 c = self.design.T @ self.lu.solve(values)
@@ -95,6 +99,10 @@ class _LeastSquares:
                 return c
         return np.linalg.lstsq(self.design.toarray(), values, rcond=None)[0]
 
+
+SHARP_MIDPOINTS = 1e-3
+"""Weight of the midpoints against the samples in ``tube_around``'s second centre fit: the
+samples' fit nearly exact, the midpoints settling the spline's freedom between them."""
 
 START_COEFS = 16
 """The width spline's first coefficients (about 13 knot spans from t = 0), where the funnel drops
@@ -211,66 +219,74 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
     tf = np.sort(np.concatenate([t, 0.5 * (t[1:] + t[:-1])]))
     xr = ref.states[:, idx]
     xf = np.stack([np.interp(tf, t, xr[:, j]) for j in range(len(idx))], -1)
-    c_coef = _LeastSquares(basis, tf).fit(xf)
     above = _Above(basis, t)
-    c_t = basis.design(t) @ c_coef
-    # The reference's own distance from the fitted centre, and how far closed-loop runs from
-    # the initial set stray, capped by a funnel h0 exp(-t / t_c) from the initial set's
-    # half-width h0: a run the TVLQR cannot hold (a swing-up from a corner) must not blow the
-    # tube up, and the tube must still hold the whole initial set at t = 0.
-    fit_err = np.abs(xr - c_t)
-    fit_err = np.linalg.norm(fit_err, axis=-1) if shape == "ball" else fit_err
-    drift = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
     half0 = 0.5 * (system.init_hi - system.init_lo)[idx]
     half0 = np.asarray(np.linalg.norm(half0)) if shape == "ball" else half0
-
-    def envelope(t_c: float) -> np.ndarray:
-        cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)
-        e = np.maximum(fit_err, np.minimum(drift, np.maximum(cap, fit_err)))
-        e[0] = np.maximum(e[0], half0)
-        return e
-
     meta = {
         "spec": {"text": getattr(spec, "text", "") or str(spec.formula), "formula": str(spec.formula),
                  "variables": list(spec.variables), "horizon": float(spec.horizon)},
         "dt": dt, "until": until,
     }
-
-    def make(beta: float) -> Tube:
-        w = env + beta
-        w_coef = above(w if w.ndim > 1 else w[:, None])
-        if shape == "rect":
-            coefs = (c_coef - w_coef, c_coef + w_coef)
-        else:
-            coefs = (c_coef, w_coef[:, 0])
-        return Tube.from_numpy(shape, tuple(variables), basis, coefs, float("nan"), meta)
-
     target = margin_share * rho
-    hi = float(max_room if max_room is not None else rho)
-    best = None
-    # A funnel that the spec cannot afford (an obstacle or a narrow passage near the initial
-    # set) is tightened: the faster the funnel, the sooner the policy must converge onto the
-    # reference, down to a time constant of one step.
-    t_c = funnel_time if funnel_time is not None else max(5 * dt, 0.05 * horizon)
-    while True:
-        env = envelope(t_c)
-        tube = make(0.0)
-        m0 = float(verify(tube, spec, dt=dt, until=until))
-        if m0 >= target or t_c <= dt or funnel_time is not None:
-            break
-        t_c = max(dt, 0.5 * t_c)
-    if m0 >= target:
+
+    def widest(c_coef):
+        """(the widest certified (tube, margin) about the centre spline c_coef or None, the
+        margin of its envelope alone)."""
+        c_t = basis.design(t) @ c_coef
+        # The reference's own distance from the fitted centre, and how far closed-loop runs from
+        # the initial set stray, capped by a funnel h0 exp(-t / t_c) from the initial set's
+        # half-width h0: a run the TVLQR cannot hold (a swing-up from a corner) must not blow the
+        # tube up, and the tube must still hold the whole initial set at t = 0.
+        fit_err = np.abs(xr - c_t)
+        fit_err = np.linalg.norm(fit_err, axis=-1) if shape == "ball" else fit_err
+        drift = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
+
+        def envelope(t_c: float) -> np.ndarray:
+            cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)
+            e = np.maximum(fit_err, np.minimum(drift, np.maximum(cap, fit_err)))
+            e[0] = np.maximum(e[0], half0)
+            return e
+
+        def make(env, beta: float) -> Tube:
+            w = env + beta
+            w_coef = above(w if w.ndim > 1 else w[:, None])
+            coefs = (c_coef - w_coef, c_coef + w_coef) if shape == "rect" else (c_coef, w_coef[:, 0])
+            return Tube.from_numpy(shape, tuple(variables), basis, coefs, float("nan"), meta)
+
+        hi = float(max_room if max_room is not None else rho)
+        # A funnel that the spec cannot afford (an obstacle or a narrow passage near the initial
+        # set) is tightened: the faster the funnel, the sooner the policy must converge onto the
+        # reference, down to a time constant of one step.
+        t_c = funnel_time if funnel_time is not None else max(5 * dt, 0.05 * horizon)
+        while True:
+            env = envelope(t_c)
+            tube = make(env, 0.0)
+            m0 = float(verify(tube, spec, dt=dt, until=until))
+            if m0 >= target or t_c <= dt or funnel_time is not None:
+                break
+            t_c = max(dt, 0.5 * t_c)
+        if not m0 >= target:
+            return ((tube, m0) if m0 > 0 else None), m0
         best, lo = (tube, m0), 0.0
         for _ in range(10):
             mid = 0.5 * (lo + hi)
-            tb = make(mid)
+            tb = make(env, mid)
             m = float(verify(tb, spec, dt=dt, until=until))
             if m >= target:
                 best, lo = (tb, m), mid
             else:
                 hi = mid
-    elif m0 > 0:
-        best = (tube, m0)
+        return best, m0
+
+    best, m0 = widest(_LeastSquares(basis, tf).fit(xf))
+    if m0 < target:
+        # The fit's error where the reference turns sharply (a bang-bang reversal at a window's
+        # threshold) costs the box twice its size: a centre through the samples themselves
+        # (the midpoints weighted SHARP_MIDPOINTS) where the fit's envelope misses the target.
+        weights = np.where(np.isin(tf, t), 1.0, SHARP_MIDPOINTS)
+        sharp, m1 = widest(_LeastSquares(basis, tf, weights).fit(xf))
+        if m1 > m0:
+            best, m0 = sharp, m1
     if best is None:
         raise ValueError(
             f"no certified tube around the reference: its drift envelope alone leaves margin "
