@@ -122,6 +122,25 @@ def test_a_ball_wider_than_the_spec_allows_at_0_names_the_ball_and_the_rect_tube
     assert synthesize(spec, shape="rect").margin > 0  # the box itself fits
 
 
+@pytest.mark.parametrize("until", ["paper", "standard"])
+def test_an_until_of_a_region_and_its_negation_gets_a_note(until):
+    """in(Yard) U[5,9] !in(Yard) (held-out tb_leave_yard_window): no tube of nonzero width passes
+    from a region to its complement in no time; the error names the until and says why; an
+    until whose sides do not complement each other gets no such note."""
+    spec = spec_from_dict({"variables": ["x", "y"], "horizon": 10.0,
+                           "formula": "in(Yard) U[5,9] !in(Yard) & G[0,10] in(W)",
+                           "regions": {"Yard": {"x": [0, 6], "y": [0, 6]}, "W": {"x": [0, 20], "y": [0, 12]}},
+                           "initial": {"x": [2, 3], "y": [2, 3]}})
+    with pytest.raises(TubeInfeasibleError) as e:
+        synthesize(spec, shape="rect", dt=0.1, until=until, verify=False)
+    assert "in(Yard) U[5,9] !in(Yard) asks its left side until its negation" in str(e.value)
+    from stt_rl.stl import formula as fm
+    from stt_rl.tubes.milp import _complementary_untils
+    other = fm.nnf(spec_from_dict({"variables": ["x"], "horizon": 2.0, "formula": "(x <= 1) U[0,1] (x >= 2)",
+                                   "initial": {"x": [0, 0]}}).formula)
+    assert _complementary_untils([other]) == []
+
+
 def test_horizon_shorter_than_formula_checked_by_synthesize_too():
     from stt_rl.stl import G, InRegion, Spec, box
     spec = Spec(("x", "y"), 5.0, G(0, 8, InRegion("A", box(x=(0, 1)))))

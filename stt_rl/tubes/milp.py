@@ -470,6 +470,31 @@ def infeasible_error(model: Model, groups, st: SynthesisSettings, init, time_lim
         parts.append(f"  - {groups[gi]}: violated on {win} by up to {slack:.3g}{lit}")
         culprits.append((str(groups[gi]), (s0, e0)))
     others = " with the initial set and minimum width" if init else " with the minimum width"
+    parts += [f"  note: {u} asks its left side until its negation: a tube has a width, so on its way "
+              "from one to the other it straddles the boundary, where neither holds; give the right "
+              "side a region apart from the left's, or write G over the left side and F over the right"
+              for u in _complementary_untils([groups[g[0]] for g in found])]
     return TubeInfeasibleError(
         "no tube satisfies the spec (" + ctx + "). These sub-formulas cannot hold together" + others
         + ":\n" + "\n".join(parts), culprits)
+
+
+def _complementary_untils(formulas) -> list:
+    """The until (release) nodes of the NNF `formulas` whose right side is the negation of
+    their left side (or of one conjunct of it), in order, each once."""
+    from stt_rl.stl import formula as fm
+
+    found: list = []
+
+    def walk(f):
+        if isinstance(f, (fm.Until, fm.Release)):
+            left = f.lhs.args if isinstance(f.lhs, fm.And) else (f.lhs,)
+            if any(fm.nnf(fm.Not(c)) == f.rhs for c in left) and f not in found:
+                found.append(f)
+        for child in getattr(f, "args", None) or [getattr(f, k) for k in ("arg", "lhs", "rhs") if hasattr(f, k)]:
+            if isinstance(child, fm.Formula):
+                walk(child)
+
+    for f in formulas:
+        walk(f)
+    return found
