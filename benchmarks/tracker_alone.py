@@ -134,6 +134,8 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="results JSON")
+    p.add_argument("--work", default=None, help="with --jobs: keep each config's own results JSON "
+                   "(and its stderr) in this folder, as it finishes (default: a temporary one)")
     a = p.parse_args(argv)
     configs = [c for c in a.configs.split(",") if c]
     for flag, where in ((a.suite, ("benchmarks", "spec_suite", "specs")),
@@ -170,10 +172,13 @@ def main(argv=None) -> int:
 
 def _in_processes(configs, a) -> list:
     """The rows of ``configs``, ``a.jobs`` at a time, each config in a process of its own (this
-    script with ``--configs`` that one and ``--out`` a temporary file), in the order given."""
+    script with ``--configs`` that one and ``--out`` a file in ``a.work``, else a temporary
+    folder), in the order given."""
     import subprocess
-    with tempfile.TemporaryDirectory() as d:
-        outs = [os.path.join(d, f"{i}.json") for i in range(len(configs))]
+    with (contextlib.nullcontext(a.work) if a.work else tempfile.TemporaryDirectory()) as d:
+        os.makedirs(d, exist_ok=True)
+        outs = [os.path.join(d, f"{i:03d}_{os.path.splitext(os.path.basename(c))[0]}.json")
+                for i, c in enumerate(configs)]
         pending = list(zip(configs, outs))
         running: list = []
         while pending or running:
