@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Train each held-out spec once: 3 seeds vmapped, stop at satisfaction, the final evaluation.
 #   bash benchmarks/spec_suite/heldout/run.sh OUT_DIR     (a GPU: source benchmarks/gpu/setup.sh first)
+#   NAMES="tb_gap cp_fast_dash" bash benchmarks/spec_suite/heldout/run.sh OUT_DIR   (only those; BUDGET=s a run)
 set -u
 out=${1:?OUT_DIR}
 here=$(dirname "$0")
 mkdir -p "$out/logs"
-for f in "$here"/*.toml; do
+if [ -n "${NAMES:-}" ]; then files=(); for n in $NAMES; do files+=("$here/$n.toml"); done; else files=("$here"/*.toml); fi
+for f in "${files[@]}"; do
     n=$(basename "$f" .toml)
     start=$SECONDS
     timeout "${BUDGET:-300}" python3 -m stt_rl.train "$f" run.stop_at_satisfaction=true run.figures=false \
