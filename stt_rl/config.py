@@ -211,11 +211,11 @@ class SACConfig:
     reward_normalize: Optional[bool] = None
     """The updates learn from r / mean |r| of the warm-up's transitions, fixed at the first update
     (reward_scale): unit-size rewards whatever the tube's width. Default: aids.reference_feedback."""
-    actor_reg: Optional[float] = None
-    """beta of the pull of the actor's mean action towards zero, beta |Q| E[|tanh(mu(s))|^2] added
-    to the actor's loss (|Q|: the batch's mean): with aids.reference_feedback, a correction grows
-    only where the critic's gain outweighs it, and the tracker stays elsewhere. 0: off. Default:
-    0.1 with aids.reference_feedback, else 0."""
+    actor_reg: float = 0.0
+    """beta of a pull of the actor's mean action towards zero, beta |Q| E[|tanh(mu(s))|^2] added
+    to the actor's loss (|Q|: the batch's mean): with aids.reference_feedback, towards the
+    tracker's own input. 0: off (README, "Training the correction": it helped on some runs and
+    hurt on others)."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True

@@ -7,9 +7,8 @@ with these:
   with a (3 dt, 10 dt) lookahead and the reference's input; the policy a correction to the
   reference's TVLQR tracker where the tube carries its gains; training episodes of max(1 s, 30 dt);
 - sac.gamma: 1 - dt' / 3 s, clipped to [0.9, 0.999] (``default_gamma``);
-- with the reference's tracker: the actor's mean head starts at zero, the critic learns alone
-  until the first evaluation (sac.actor_zero_init, sac.actor_starts), and the actor's mean is
-  pulled towards the zero correction (sac.actor_reg = ACTOR_REG);
+- with the reference's tracker: the actor's mean head starts at zero and the critic learns alone
+  until the first evaluation (sac.actor_zero_init, sac.actor_starts);
 - sac.obs_offset / obs_scale: the centre and half-range of the initial set, the tube's bounds and
   the reference;
 - reward.gains: about 1 at the tube's centre (1 / (d x median half-width), 1 / median radius);
@@ -33,13 +32,7 @@ from stt_rl.config import Config
 from stt_rl.config_io import ConfigError
 
 __all__ = ["choose", "PRESETS", "PRESET_KEYS", "PRESET_CHOICES", "preset_name", "check_preset", "apply_preset",
-           "preset_steps", "preset_line", "default_gamma", "GAMMA_HORIZON_S", "ACTOR_REG"]
-
-ACTOR_REG = 0.1
-"""sac.actor_reg with the reference's tracker. Without it the first actor updates follow the
-critic's guesses at corrections it has never seen (the burn-in's data hold near-zero ones), and a
-tracker meeting the spec on 96% of the starts fell to a few % before it climbed back. Measured
-with benchmarks/residual.py (README, "Training the correction"): 0.03-0.1 best of 0.03-1."""
+           "preset_steps", "preset_line", "default_gamma", "GAMMA_HORIZON_S"]
 
 # sac.preset: the values of the SAC keys a config leaves out (None), and two rules of the run's
 # defaults (``preset_steps``): run.total_steps' default times budget_scale, run.eval_every's at
@@ -179,7 +172,6 @@ def choose(cfg: Config, spec, tube, dt: float, names: tuple) -> Config:
     residual = bool(a.reference_feedback)
     sc = dataclasses.replace(sc, actor_starts=pick(sc.actor_starts, int(run.eval_every) if residual else 0),
                              actor_zero_init=pick(sc.actor_zero_init, residual),
-                             actor_reg=pick(sc.actor_reg, ACTOR_REG if residual else 0.0),
                              reward_normalize=pick(sc.reward_normalize, residual))
     sc = dataclasses.replace(sc, gamma=gamma,
                              obs_offset=pick(sc.obs_offset, tuple(float(v) for v in 0.5 * (hi + lo))),

@@ -70,7 +70,6 @@ def test_a_preset_fills_the_keys_left_out(built, name):
     assert cfg.run.total_steps == 400_000 * p["budget_scale"]
     assert cfg.run.eval_every == max(6400, p["eval_vector_steps"] * p["num_envs"])
     assert cfg.sac.actor_starts == cfg.run.eval_every  # the tracker's burn-in ends at the first evaluation
-    assert cfg.sac.actor_reg == (D.ACTOR_REG if cfg.aids.reference_feedback else 0.0)
     # the run directory's config.toml records the preset chosen and its values
     text = C.dumps(cfg)
     assert f'preset = "{name}"' in text and f"num_envs = {p['num_envs']}" in text

@@ -137,12 +137,6 @@ def test_off_where_the_tube_has_no_gains(quickstart_task):
     spec = quickstart_task.spec
     chosen = task_mod.resolve(left, spec, tube, task_mod.env_config(left, spec))
     assert chosen.aids.reference_feedback is False
-    # the actor's pull towards the zero correction goes with the tracker (sac.actor_reg), unless set
-    left = left.replace(sac=dataclasses.replace(cfg.sac, actor_reg=None))
-    assert task_mod.resolve(left, spec, tube, task_mod.env_config(left, spec)).sac.actor_reg == 0.0
-    assert task_mod.resolve(left, spec, quickstart_task.tube, task_mod.env_config(left, spec)).sac.actor_reg == 0.1
-    kept = left.replace(sac=dataclasses.replace(cfg.sac, actor_reg=0.02))
-    assert task_mod.resolve(kept, spec, quickstart_task.tube, task_mod.env_config(kept, spec)).sac.actor_reg == 0.02
 
 
 def test_the_tracker_alone_benchmark():

@@ -188,7 +188,7 @@ def make_train(cfg, env, *, chunk_iterations: int, devices=None) -> Trainer:
     actor_tx, critic_tx, alpha_tx = make_opt(), make_opt(), optax.adam(cfg.learning_rate)
     gamma = default_gamma(float(env.dt) * k_rep) if cfg.gamma is None else float(cfg.gamma)
     learner = Learner(actor, critic, actor_tx, critic_tx, alpha_tx, gamma, cfg.tau, target_entropy,
-                      float(getattr(cfg, "actor_reg", None) or 0.0))
+                      float(getattr(cfg, "actor_reg", 0.0)))
 
     env_reset = jax.vmap(env.reset)
     env_step = jax.vmap(env.step)
