@@ -75,8 +75,8 @@ class TubeConfig:
     The synthesis keys are those of a spec file's ``[tube]`` table (the fields of
     ``stt_rl.tubes.SynthesisSettings``). A key left out takes the value of the ``[tube]`` table of
     the spec file named by ``spec.path``, if it has one, else the synthesizer's default; so this
-    table overrides the spec file's. Two keys default to the run's instead: ``dt`` to the env's
-    step (the tube's guarantee holds at the sampling period the monitor judges), and ``until`` to
+    table overrides the spec file's. Two keys default to the run's instead: ``dt`` to the env's step
+    (the tube's guarantee holds at the sampling period the monitor judges), and ``until`` to
     ``spec.until``. With ``path`` the tube is loaded as it is: the synthesis keys are not used
     (``tube.path=...`` on the command line replaces a config's synthesized tube).
     """
@@ -104,8 +104,7 @@ class TubeConfig:
     max_witnesses: Optional[int] = None
     """Candidate witness windows per eventually/until chunk."""
     witness_room: Optional[float] = None
-    """Share of an eventually/until window left to its witness (``stt_rl.tubes.SynthesisSettings``;
-    default 0; the planner's warm start retries an infeasible MILP with 0.5)."""
+    """Share of an eventually/until window left to its witness (default 0; 0.5 in the planner's retry)."""
     smoothness: Optional[float] = None
     """Weight of the L1 second-difference regulariser."""
     width_weight: Optional[float] = None
@@ -129,8 +128,7 @@ class TubeConfig:
     ``input_fraction`` of its input set, warm started from the MILP tube's centre, and certify
     the widest tube around it. false: the MILP tube alone (the dynamics ignored)."""
     input_fraction: float = 0.85
-    """With ``plan``: the share of the input set the reference may use (the rest is headroom for
-    feedback)."""
+    """With ``plan``: the share of the input set the reference may use (the rest: feedback's)."""
     margin_share: float = 0.3
     """With ``plan``: the planned tube keeps at least this share of the reference's robustness as
     its certified margin, 0.9 of it once widened (the rest is width)."""
@@ -212,10 +210,7 @@ class SACConfig:
     """The updates learn from r / mean |r| of the warm-up's transitions, fixed at the first update
     (reward_scale): unit-size rewards whatever the tube's width. Default: aids.reference_feedback."""
     actor_reg: float = 0.0
-    """beta of a pull of the actor's mean action towards zero, beta |Q| E[|tanh(mu(s))|^2] added
-    to the actor's loss (|Q|: the batch's mean): with aids.reference_feedback, towards the
-    tracker's own input. 0: off (README, "Training the correction": it helped on some runs and
-    hurt on others)."""
+    """beta of a pull towards the zero action, beta |Q| E[|tanh(mu)|^2] in the actor's loss; 0: off."""
     max_grad_norm: float = 0.0
     """Clip gradients to this global norm; 0 turns clipping off."""
     time_aware: bool = True
@@ -260,8 +255,7 @@ class AidsConfig:
     tube_features: Optional[bool] = None
     """The observation also carries the normalized tube error (x_i - c_i(t)) / h_i(t) and the tube
     centre's rate c_i'(t) (over sac.obs_scale_i), per tube dimension: functions of [x, t], in the
-    tube's coordinates (``envs.aids.TubeFeatures``). Needs sac.time_aware. Default: on when
-    sac.time_aware."""
+    tube's coordinates (``envs.aids.TubeFeatures``). Needs sac.time_aware. Default: sac.time_aware."""
     tube_lookahead: Optional[tuple[float, ...]] = None
     """With tube_features: also the centre's move ahead, (c_i(t + d) - c_i(t)) / h_i(t) for each
     d (seconds) here, clipped at the horizon: where the tube goes next, as a tracking controller's
@@ -281,10 +275,9 @@ class AidsConfig:
     critic bootstraps there); evaluation episodes always run the full horizon. 0: full episodes.
     Default: max(1 s, 30 dt), at most the horizon, with a history-free reward; else 0."""
     action_repeat: int = 1
-    """Hold each action for this many env steps (the controller's sampling period is
-    action_repeat * dt): one transition spans them, its reward is their sum, and gamma discounts
-    per transition. Evaluation holds the mean action the same way; the monitor still judges every
-    dt sample."""
+    """Hold each action for this many env steps (the controller's sampling period is action_repeat *
+    dt): one transition spans them, its reward is their sum, and gamma discounts per transition.
+    Evaluation holds the mean action the same way; the monitor still judges every dt sample."""
 
 
 @dataclass(frozen=True)

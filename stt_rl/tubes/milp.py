@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from stt_rl.stl import formula as fm
+
 from .basis import Basis
 from .constraints import Compiler, Geom, gamma0
 from .errors import TubeInfeasibleError, TubeSettingsError, TubeTimeoutError
@@ -482,8 +484,6 @@ def infeasible_error(model: Model, groups, st: SynthesisSettings, init, time_lim
 def _complementary_untils(formulas) -> list:
     """The until (release) nodes of the NNF `formulas` whose right side is the negation of
     their left side (or of one conjunct of it), in order, each once."""
-    from stt_rl.stl import formula as fm
-
     found: list = []
 
     def walk(f):
