@@ -53,6 +53,20 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
     """e [T+1, d] (rect) or [T+1] (ball): how far closed-loop runs from the initial set stray
     from ``centre`` [T+1, d] (the tube's centre at the samples) in the tube variables ``idx``,
     the reference itself included."""
+    return _stray(_runs(ref, system, idx, count, seed), shape, centre)
+
+
+def _stray(z, shape: str, centre) -> np.ndarray:
+    """``drift_envelope`` of the runs z [R, T+1, d] (``_runs``) about ``centre``."""
+    dev = np.abs(z - centre[None])
+    if shape == "ball":
+        return np.max(np.linalg.norm(dev, axis=-1), 0)
+    return np.max(dev, 0)
+
+
+def _runs(ref, system, idx, count: int, seed: int) -> np.ndarray:
+    """[R, T+1, d]: the closed-loop runs from the initial set (``_initial_states``) and the
+    reference, in the variables ``idx`` (a run that diverged: inf)."""
     X = jnp.asarray(ref.states, jnp.float32)
     U = jnp.asarray(ref.inputs, jnp.float32)
     K = jnp.asarray(ref.gains, jnp.float32)
@@ -60,17 +74,14 @@ def drift_envelope(ref, system, idx, shape: str, centre, *, count: int = 32, see
     xs, _ = jax.jit(jax.vmap(lambda x0: closed_loop(system, X, U, K, x0, 1.0)),
                     compiler_options=compile_options("plan", "cpu"))(x0s)
     z = np.concatenate([np.asarray(xs)[..., idx], ref.states[None, :, idx]], 0)
-    z = np.where(np.isfinite(z), z, np.inf)
-    dev = np.abs(z - centre[None])
-    if shape == "ball":
-        return np.max(np.linalg.norm(dev, axis=-1), 0)
-    return np.max(dev, 0)
+    return np.where(np.isfinite(z), z, np.inf)
 
 
 class _LeastSquares:
     """Least-squares fits on ``basis`` at the fixed times ``t`` (each time's squared error times
-    its ``weights``, default 1): ``fit(values [len(t), d])`` -> coefficients [n_coef, d], the same solution as numpy's lstsq (the minimum-norm one where the
-    times are fewer than the coefficients). A B-spline's design rows have degree + 1 nonzeros,
+    its ``weights``, default 1): ``fit(values [len(t), d])`` -> coefficients [n_coef, d], the
+    same solution as numpy's lstsq (the minimum-norm one where the times are fewer than the
+    coefficients). A B-spline's design rows have degree + 1 nonzeros,
     so the normal equations are banded: factorized once (sparse LU), each fit is a pair of
     triangular solves instead of a dense SVD (1.9 s a fit at 600 spans)."""
 
@@ -228,6 +239,7 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
         "dt": dt, "until": until,
     }
     target = margin_share * rho
+    runs = _runs(ref, system, idx, 32, seed)  # drift_envelope's, for either centre
 
     def widest(c_coef):
         """(the widest certified (tube, margin) about the centre spline c_coef or None, the
@@ -239,7 +251,7 @@ def tube_around(ref, spec, system, *, shape: str, variables, until: str = "paper
         # tube up, and the tube must still hold the whole initial set at t = 0.
         fit_err = np.abs(xr - c_t)
         fit_err = np.linalg.norm(fit_err, axis=-1) if shape == "ball" else fit_err
-        drift = drift_envelope(ref, system, idx, shape, c_t, seed=seed)
+        drift = _stray(runs, shape, c_t)
 
         def envelope(t_c: float) -> np.ndarray:
             cap = half0 * np.exp(-t / t_c)[:, None] if shape == "rect" else half0 * np.exp(-t / t_c)

@@ -302,7 +302,7 @@ class Compiler:
         """Chunks [cs, ce] of [s, e] with candidate witness windows inside every [t+a, t+b]: each
         chunk at most (b - a)(1 - room) long, and b - a - dt, leaving its witnesses a range."""
         w = self.dt
-        longest = (b - a) - w if self.room <= 0 else min((b - a) - w, (b - a) * (1.0 - self.room))
+        longest = min((b - a) - w, (b - a) * (1.0 - self.room))
         if longest >= (e - s) - 1e-12:
             chunks = [(s, e)]
         elif b - a > w:

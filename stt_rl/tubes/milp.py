@@ -483,18 +483,10 @@ def infeasible_error(model: Model, groups, st: SynthesisSettings, init, time_lim
 
 def _complementary_untils(formulas) -> list:
     """The until (release) nodes of the NNF `formulas` whose right side is the negation of
-    their left side (or of one conjunct of it), in order, each once."""
+    their left side (or of one conjunct of it), inner ones first, each once."""
     found: list = []
-
-    def walk(f):
-        if isinstance(f, (fm.Until, fm.Release)):
-            left = f.lhs.args if isinstance(f.lhs, fm.And) else (f.lhs,)
-            if any(fm.nnf(fm.Not(c)) == f.rhs for c in left) and f not in found:
-                found.append(f)
-        for child in getattr(f, "args", None) or [getattr(f, k) for k in ("arg", "lhs", "rhs") if hasattr(f, k)]:
-            if isinstance(child, fm.Formula):
-                walk(child)
-
-    for f in formulas:
-        walk(f)
+    for u in (g for f in formulas for g in fm.subformulas(f) if isinstance(g, (fm.Until, fm.Release))):
+        left = u.lhs.args if isinstance(u.lhs, fm.And) else (u.lhs,)
+        if any(fm.nnf(fm.Not(c)) == u.rhs for c in left) and u not in found:
+            found.append(u)
     return found
