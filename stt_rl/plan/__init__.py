@@ -10,7 +10,9 @@ no swing-up fits). Here, when the system is known:
 1. the MILP tube's centre is the warm start (it settles the spec's logic);
 2. ``plan_reference`` finds (x*(t), u*(t)) under the env's own step with every input inside
    ``input_fraction`` of the input set, satisfying the spec with a margin (receding-horizon
-   MPPI, then iLQR on the smooth robustness; modules mpc, ilqr, smooth);
+   MPPI, then iLQR on the smooth robustness; modules mpc, ilqr, smooth), each input held over
+   several env steps where the env's step is shorter than ``PlanSettings.plan_step`` and the
+   reference then flown at the env's dt (module hold);
 3. ``tune_gains`` picks the reference's tracker among four TVLQR families (the planner's and
    three weighted by the reference's range and the spec's tolerances), each scaled, by the
    worst-case robustness of its closed loops from the initial set (module tracker);
@@ -39,7 +41,8 @@ from . import room
 from .dwell import plan_with_dwell, robustness_on
 from .errors import PlanInfeasibleError
 from .funnel import tube_around
-from .reference import _TEMPORAL, PlanSettings, Programs, Reference, plan_reference
+from .hold import Expander, expand, held, hold_of
+from .reference import _TEMPORAL, PlanSettings, Programs, Reference, plan_reference, state_scales
 from .replan import plan_whole, replan_from_worst
 from .system import System, input_ratio, system_of
 from .tracker import Judge, retrack, tune_gains
@@ -233,15 +236,26 @@ def _robustness(spec, ref: Reference, until: str, formula=None) -> float:
 
 def _plan_tube(spec, env, **kw):
     pending: list = []  # the programs' compile thread, if any: not left running past the tube
+    info: dict = {}
     try:
-        return _plan_tube_steps(spec, env, pending=pending, **kw)
+        try:
+            return _plan_tube_steps(spec, env, pending=pending, info=info, **kw)
+        except (PlanInfeasibleError, TubeInfeasibleError) as e:
+            # Planned with the input held over several env steps (PlanSettings.plan_step): where
+            # that misses (or its MILP, sampled at that step, has no tube), the plan at the env's
+            # own dt (a planning aid's spec excepted).
+            if info.get("hold", 1) == 1 or kw.get("attempt"):
+                raise
+            print(f"note: {str(e).splitlines()[0]} (planned with a {info['step']:g} s step); "
+                  "planning again at the env's dt", file=sys.stderr)
+            return _plan_tube_steps(spec, env, pending=pending, info={}, hold=1, **kw)
     finally:
         for t in pending:
             t.join()
 
 
 def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_share, milp, widen, reference=None,
-                     start=None, attempt=False, pending):
+                     start=None, attempt=False, pending, info, hold=None):
     t_start = time.perf_counter()
     if attempt:  # a planning aid's spec: no retries either (the spec's own plan has them)
         settings = dataclasses.replace(settings, retries=0)
@@ -254,8 +268,15 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         system = system._replace(start=start)
     dt = system.dt
     steps = int(round(float(spec.horizon) / dt))
+    # The planner's step: each input held over k env steps (module hold), the reference then
+    # flown at the env's dt; the warm start's MILP samples at that step too (a 30 s cart-pole
+    # tour's dwell spec: 7.9 s at 0.02 s, 2.7 s at 0.04 s).
+    k = info["hold"] = 1 if reference is not None else hold_of(dt, steps, settings.plan_step) if hold is None \
+        else int(hold)
+    info["step"] = k * dt
+    psys = held(system, k)
     kw = dict(milp or {})
-    kw.setdefault("dt", dt)
+    kw["dt"] = max(float(kw.get("dt", dt)), k * dt)
     kw.setdefault("until", until)
     if variables is not None:
         kw["variables"] = tuple(variables)
@@ -263,19 +284,29 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
     if missing:
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
+    def fine_robustness(X):
+        return robustness_on(spec, system.state_names, X, dt, until)
+
     if reference is None:
         # The planner's iLQR compiles on a thread while the MILP solves (HiGHS lets go of the
         # GIL): what the warm start sets is its arguments (reference.Programs).
-        programs = Programs(spec, system, settings, steps, until)
+        programs = Programs(spec, psys, settings, steps // k, until)
         judge = Judge(spec, system, steps, until=until)  # the tracker's, compiled on the same thread
+        expander = Expander(system, k, steps, settings.lqr_q, settings.lqr_r) if k > 1 else None
         # Joined once the tube is done or failed: a compile still running when the process
         # exits after an error (the MILP's) aborts it.
-        pending.append(programs.start(after=(judge.compile,)))
+        pending.append(programs.start(after=(judge.compile,) + ((expander.compile,) if expander else ())))
         coarse = _warm_start_milp(spec, shape, kw, attempt)
         t_milp = time.perf_counter()
         tvars = tuple(coarse.variables)
-        guess = warm_start(spec, system, coarse, steps, settings.blend)
-        ref = plan_reference(spec, system, guess, settings, tracked=tvars, until=until, programs=programs)
+        guess = warm_start(spec, system, coarse, steps, settings.blend)[::k].astype(np.float32)
+        scales = state_scales(guess, psys)  # the planner's own (plan_reference), for the fine gains
+
+        def planned(st):
+            r = plan_reference(spec, psys, guess, st, tracked=tvars, until=until, programs=programs)
+            return expand(r, expander, scales, fine_robustness)
+
+        ref = planned(settings)
     else:
         t_milp = time.perf_counter()
         judge = None
@@ -312,8 +343,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         for k in range(settings.retries if reference is None else 0):
             seed = settings.seed + 100 * (k + 1)
             print(f"note: {e}; planning again from seed {seed}", file=sys.stderr)
-            alt = plan_reference(spec, system, guess, dataclasses.replace(settings, seed=seed),
-                                 tracked=tvars, until=until, programs=programs)
+            alt = planned(dataclasses.replace(settings, seed=seed))
             if not alt.robustness > 0:
                 continue
             try:
@@ -342,7 +372,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
     meta["plan"] = {
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in dataclasses.asdict(settings).items()},
-        "margin_share": margin_share, "widen": widen, "milp_margin_uncertified": None,
+        "margin_share": margin_share, "widen": widen, "milp_margin_uncertified": None, "step_s": k * dt,
         "time_milp_s": t_milp - t_start, "time_plan_s": t_plan - t_milp,
         "time_tracker_s": t_track - t_plan, "time_tube_s": t_tube - t_track, "time_total_s": t_tube - t_start,
     }

@@ -128,6 +128,8 @@ class PlanSettings:
     """TVLQR state weight (normalized states) of the gains the reference carries."""
     lqr_r: float = 0.1
     """TVLQR input weight (inputs normalized by their limit)."""
+    plan_step: float = 0.04
+    """Seconds of the planner's step, the input held over k env steps (module hold, ``hold_of``)."""
     seed: int = 0
 
 
@@ -240,12 +242,10 @@ class Programs:
             return (rho + st.window_share * local) / rs - st.pull * pull - st.running_pull * near - st.effort * effort(Z)
 
         def objective(X, Z, tau, w, g, wt, rs, pull_w):
-            """w = (tracking weight, robustness weight): one compiled iLQR serves every stage; wt
-            [T+1]: the tracking weight per step."""
+            """w = (tracking, robustness weights): one compiled iLQR serves every stage; wt [T+1]: per step."""
             rho = soft_robustness(formula, X[:, idx], dt, svars, tau, until)
             d = pull_w * (X - g) / rs
-            # Keep z off the flat tails of the squashing map, where B_k = 0 and the linearization
-            # loses the input.
+            # Keep z off the squashing map's flat tails (B_k = 0: the linearization loses the input).
             sat = jnp.mean(jnp.sum(jax.nn.relu(jnp.abs(Z) - 2.5) ** 2, -1))
             # Polish: a small pull to the warm start over the whole horizon keeps the plan calm.
             near = jnp.mean(jnp.sum(d * d, -1))
