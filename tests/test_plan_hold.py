@@ -94,7 +94,8 @@ def test_a_coarse_plan_that_misses_is_planned_again_at_the_env_dt(monkeypatch, c
                         replan=0, free_restarts=0, repolish=0)
     tube = plan_tube(spec, env, shape="rect", settings=fast)
     assert tube.margin > 0 and tube.meta["plan"]["step_s"] == pytest.approx(env.dt)
-    assert "planned with a 0.04 s step); planning again at the env's dt" in capsys.readouterr().err
+    assert ("note: planned with a 0.04 s step, no plan met the spec (best robustness -1); planning again at the "
+            "env's dt") in capsys.readouterr().err
     monkeypatch.setattr("stt_rl.plan.expand", real)
     tube = plan_tube(spec, env, shape="rect", settings=fast)
     assert tube.meta["plan"]["step_s"] == pytest.approx(0.04)

@@ -234,20 +234,27 @@ def _robustness(spec, ref: Reference, until: str, formula=None) -> float:
     return robustness_on(spec, ref.state_names, ref.states, ref.t[1] - ref.t[0], until, formula)
 
 
+def _missed(e: PlanInfeasibleError) -> str:
+    """What a plan that failed missed, in a few words."""
+    if e.reference is not None:  # the planner's error (plan_tube raises the tube's without one)
+        return f"no plan met the spec (best robustness {e.best:.4g})"
+    return "no tube around its reference certified"
+
+
 def _plan_tube(spec, env, **kw):
     pending: list = []  # the programs' compile thread, if any: not left running past the tube
     info: dict = {}
     try:
         try:
             return _plan_tube_steps(spec, env, pending=pending, info=info, **kw)
-        except (PlanInfeasibleError, TubeInfeasibleError) as e:
+        except PlanInfeasibleError as e:
             # Planned with the input held over several env steps (PlanSettings.plan_step): where
-            # that misses (or its MILP, sampled at that step, has no tube), the plan at the env's
-            # own dt (a planning aid's spec excepted).
+            # that misses, the plan at the env's own dt (a planning aid's spec excepted; the MILP's
+            # errors are the spec's, whatever the step).
             if info.get("hold", 1) == 1 or kw.get("attempt"):
                 raise
-            print(f"note: {str(e).splitlines()[0]} (planned with a {info['step']:g} s step); "
-                  "planning again at the env's dt", file=sys.stderr)
+            print(f"note: planned with a {info['step']:g} s step, {_missed(e)}; planning again at the env's dt",
+                  file=sys.stderr)
             return _plan_tube_steps(spec, env, pending=pending, info={}, hold=1, **kw)
     finally:
         for t in pending:
