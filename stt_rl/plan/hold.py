@@ -16,15 +16,11 @@ where the coarse plan misses the spec or no tube around it certifies.
 """
 from __future__ import annotations
 
-import threading
-
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from stt_rl.xla import compile_options
-
+from .ahead import Ahead
 from .lqr import FD_STEP, tvlqr
 from .system import System
 
@@ -59,7 +55,7 @@ class Expander:
     segment starts on the plan: an open-loop replay of a pole balanced for 30 s would diverge
     from it on float rounding alone) -- and the TVLQR gains along it (the planner's weights,
     ``lqr.tvlqr`` by central differences), compiled ahead on the planner's compile thread
-    (``compile``) or when first called."""
+    (``compile``, module ahead) or when first called."""
 
     def __init__(self, system: System, k: int, T: int, lqr_q: float, lqr_r: float):
         self.system, self.k, self.steps = system, int(k), int(T)
@@ -80,22 +76,12 @@ class Expander:
             return X, U, tvlqr(system.step, X, U, Q, Rm, FD_STEP * s, hu)
 
         f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
-        self._fn = jax.jit(run, compiler_options=compile_options("plan", "cpu"))
         Tc = self.steps // k
-        self._shapes = (f32(Tc + 1, system.n), f32(Tc, system.m), f32(system.n))
-        self._compiled = None
-        self._lock = threading.Lock()
-
-    def compile(self):
-        """Compile the program now (once; another caller waits for it)."""
-        with self._lock:
-            if self._compiled is None:
-                self._compiled = self._fn.lower(*self._shapes).compile()
-        return self._compiled
+        self._program = Ahead(run, (f32(Tc + 1, system.n), f32(Tc, system.m), f32(system.n)))
+        self.compile = self._program.compile
 
     def __call__(self, Xc, Uc, s):
-        f = lambda a: np.asarray(a, np.float32)  # noqa: E731
-        return self.compile()(f(Xc), f(Uc), f(s))
+        return self._program(Xc, Uc, s)
 
 
 def expand(ref, expander: Expander | None, scales, robustness) -> "Reference":  # noqa: F821

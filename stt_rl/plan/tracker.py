@@ -30,16 +30,14 @@ another family. Ties go to the planner's gains, then to the order of ``WEIGHINGS
 """
 from __future__ import annotations
 
-import threading
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from stt_rl.stl import robustness as monitor
 from stt_rl.stl.formula import Abs, InRegion, Linear, subformulas
-from stt_rl.xla import compile_options
 
+from .ahead import Ahead
 from .funnel import _initial_states  # the drift envelope's starts
 from .lqr import FD_STEP, closed_loop, tvlqr
 from .system import input_ratio
@@ -134,22 +132,12 @@ class Judge:
 
         f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
         T = self.steps = int(T)
-        self._fn = jax.jit(judge, compiler_options=compile_options("plan", "cpu"))
-        self._shapes = (f32(T + 1, n), f32(T, m), f32(T, m, n), f32(W, n, n), f32(m, m), f32(n), f32(m),
-                        f32(len(self.scales)), f32(*self.x0s.shape))
-        self._compiled = None
-        self._lock = threading.Lock()
-
-    def compile(self):
-        """Compile the program now (once; another caller waits for it)."""
-        with self._lock:
-            if self._compiled is None:
-                self._compiled = self._fn.lower(*self._shapes).compile()
-        return self._compiled
+        self._program = Ahead(judge, (f32(T + 1, n), f32(T, m), f32(T, m, n), f32(W, n, n), f32(m, m), f32(n),
+                                      f32(m), f32(len(self.scales)), f32(*self.x0s.shape)))
+        self.compile = self._program.compile  # now (once; another caller waits for it)
 
     def __call__(self, X, U, K0, Qs, R, hx, hu):
-        f = lambda a: np.asarray(a, np.float32)  # noqa: E731
-        return self.compile()(f(X), f(U), f(K0), f(Qs), f(R), f(hx), f(hu), f(self.scales), self.x0s)
+        return self._program(X, U, K0, Qs, R, hx, hu, self.scales, self.x0s)
 
 
 def tune_gains(ref, spec, system, *, until: str = "paper", starts: int = 64, seed: int = 1,
