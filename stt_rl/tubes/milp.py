@@ -34,6 +34,7 @@ from .basis import Basis
 from .constraints import Compiler, Geom, gamma0
 from .errors import TubeInfeasibleError, TubeSettingsError, TubeTimeoutError
 from .settings import SynthesisSettings
+from .thin import thin_literals
 
 __all__ = ["Model", "Diagnosis", "diagnose", "unsatisfiable_choices", "infeasible_error",
            "timeout_error", "initial_error", "false_error", "choice_error"]
@@ -476,6 +477,7 @@ def infeasible_error(model: Model, groups, st: SynthesisSettings, init, time_lim
               "from one to the other it straddles the boundary, where neither holds; give the right "
               "side a region apart from the left's, or write G over the left side and F over the right"
               for u in _complementary_untils([groups[g[0]] for g in found])]
+    parts += thin_literals([groups[g[0]] for g in found], st)
     return TubeInfeasibleError(
         "no tube satisfies the spec (" + ctx + "). These sub-formulas cannot hold together" + others
         + ":\n" + "\n".join(parts), culprits)

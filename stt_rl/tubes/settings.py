@@ -33,6 +33,7 @@ from stt_rl.stl.spec import as_spec
 
 from .basis import KINDS
 from .errors import TubeSettingsError, TubeSizeError
+from .thin import fitted_eta
 
 __all__ = ["SynthesisSettings", "SETTING_KEYS", "MAX_SEGMENTS", "MAX_SAMPLES", "MAX_DEGREE",
            "MAX_WITNESSES", "MAX_BINARIES", "MAX_ROWS", "verification_grid", "grid_samples", "check_samples", "variable_ranges", "auto_segments",
@@ -130,8 +131,10 @@ class SynthesisSettings:
         ranges = variable_ranges(f, tvars, init, self.bounds)
         ext = [ranges[v][1] - ranges[v][0] for v in tvars]
         auto = [0.02 * (e / 1.5) for e in ext]
+        if self.eta is None:  # the automatic width, fitted to the spec's thinnest literals (module thin)
+            auto = fitted_eta(f, tvars, self.shape, 0.02 * min(ext) / 1.5 if self.shape == "ball" else auto)
         if self.shape == "ball":
-            eta = float(self.eta) if self.eta is not None else 0.02 * min(ext) / 1.5
+            eta = float(self.eta) if self.eta is not None else float(auto)
             tw = self.target_width
             tw = float(tw.get("radius", 0.0) if isinstance(tw, Mapping) else tw)
         else:
