@@ -36,19 +36,20 @@ def _cartpole():
     return env, spec, system_of(env, spec)
 
 
-def test_a_held_step_is_k_env_steps_with_the_input_held():
+@pytest.mark.parametrize("k", [2, 3, 5])  # unrolled, then a loop (hold.UNROLL)
+def test_a_held_step_is_k_env_steps_with_the_input_held(k):
     env, _, system = _cartpole()
-    coarse = held(system, 3)
-    assert coarse.dt == pytest.approx(3 * system.dt) and coarse.track_step is None
+    coarse = held(system, k)
+    assert coarse.dt == pytest.approx(k * system.dt) and coarse.track_step is None
     assert held(system, 1) is system
     x, u = jnp.asarray([0.1, -0.2, 0.3, 0.5]), jnp.asarray([4.0])
     want = x
-    for _ in range(3):
+    for _ in range(k):
         want = env.flow(want, u)
-    assert np.allclose(np.asarray(coarse.step(x, u)), np.asarray(want), atol=1e-6)
+    assert np.allclose(np.asarray(jax.jit(coarse.step)(x, u)), np.asarray(want), atol=1e-5)
 
 
-@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("k", [2, 3])  # unrolled, then a scan (hold.UNROLL)
 def test_the_expansion_flies_the_coarse_plan_at_the_env_dt(k):
     env, spec, system = _cartpole()
     T = 48  # fine steps

@@ -19,12 +19,16 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from .ahead import Ahead
 from .lqr import FD_STEP, tvlqr
 from .system import System
 
-__all__ = ["hold_of", "held", "Expander", "expand"]
+__all__ = ["hold_of", "held", "Expander", "expand", "UNROLL"]
+
+UNROLL = 2
+"""Holds of up to this many env steps are unrolled in the planner's programs; longer ones loop."""
 
 
 def hold_of(dt: float, steps: int, plan_step: float) -> int:
@@ -42,7 +46,9 @@ def held(system: System, k: int) -> System:
     step, k = system.step, int(k)
 
     def held_step(x, u):
-        for _ in range(k):  # unrolled: k is small, and a loop inside the planner's scans costs more
+        if k > UNROLL:  # a loop: the planner's programs keep one step's size (an MJX step, a fine dt)
+            return lax.fori_loop(0, k, lambda _, y: step(y, u), x)
+        for _ in range(k):  # unrolled: a loop inside the planner's scans costs more
             x = step(x, u)
         return x
 
@@ -65,10 +71,13 @@ class Expander:
 
         def run(Xc, Uc, s):
             def segment(x, u):
+                if k > UNROLL:
+                    _, ys = lax.scan(lambda y, _: (system.step(y, u),) * 2, x, None, length=k - 1)
+                    return jnp.concatenate([x[None], ys], 0)  # [k, n]
                 out = [x]
                 for _ in range(k - 1):
                     out.append(system.step(out[-1], u))
-                return jnp.stack(out)  # [k, n]
+                return jnp.stack(out)
 
             X = jnp.concatenate([jax.vmap(segment)(Xc[:-1], Uc).reshape(-1, system.n), Xc[-1:]], 0)
             U = jnp.repeat(Uc, k, axis=0)
