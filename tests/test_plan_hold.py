@@ -101,3 +101,23 @@ def test_a_coarse_plan_that_misses_is_planned_again_at_the_env_dt(monkeypatch, c
     tube = plan_tube(spec, env, shape="rect", settings=fast)
     assert tube.meta["plan"]["step_s"] == pytest.approx(0.04)
     assert tube.meta["plan"]["settings"]["plan_step"] == pytest.approx(0.04)
+
+
+def test_a_retry_after_an_uncertified_tube_keeps_the_plan_step(monkeypatch, capsys):
+    import stt_rl.plan as plan_pkg
+
+    env, spec, _ = _cartpole()
+    real, calls = plan_pkg.tube_around, []
+
+    def first_fails(*a, **k):  # no tube certifies around the first plan: the retry from another seed
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("no certified tube (a test)")
+        return real(*a, **k)
+
+    monkeypatch.setattr("stt_rl.plan.tube_around", first_fails)
+    fast = PlanSettings(restarts=1, samples=32, mppi_iterations=1, refine_iterations=5, stride=0.3, retries=1,
+                        replan=0, free_restarts=0, repolish=0)
+    tube = plan_tube(spec, env, shape="rect", settings=fast)
+    assert len(calls) == 2 and "planning again from seed 100" in capsys.readouterr().err
+    assert tube.meta["plan"]["step_s"] == pytest.approx(0.04)

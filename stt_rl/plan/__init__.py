@@ -291,6 +291,7 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
     if missing:
         raise ValueError(f"the spec's variables {missing} are not states of the system "
                          f"{tuple(system.state_names)}")
+
     def fine_robustness(X):
         return robustness_on(spec, system.state_names, X, dt, until)
 
@@ -347,8 +348,8 @@ def _plan_tube_steps(spec, env, *, shape, variables, settings, until, margin_sha
         # Plans from other seeds (PlanSettings.retries): a slew near the torque limit planned at
         # robustness 0.0099 from one seed, its tracker's closed loops outside the spec, and with
         # room from another.
-        for k in range(settings.retries if reference is None else 0):
-            seed = settings.seed + 100 * (k + 1)
+        for j in range(settings.retries if reference is None else 0):
+            seed = settings.seed + 100 * (j + 1)
             print(f"note: {e}; planning again from seed {seed}", file=sys.stderr)
             alt = planned(dataclasses.replace(settings, seed=seed))
             if not alt.robustness > 0:
