@@ -2,14 +2,15 @@
 
     k = hold_of(system.dt, steps, settings.plan_step)      # 2 for the cart-pole's 0.02 s
     coarse = held(system, k)                                # one step = k env steps, u held
-    ref = expand(plan_reference(spec, coarse, guess[::k], ...), expander, scales, judge)
+    expander = Expander(system, k, steps, lqr_q, lqr_r)      # compiled ahead
+    ref = expand(plan_reference(spec, coarse, guess[::k], ...), expander, scales, robustness)
 
 A plan's cost grows with its number of steps (the receding-horizon MPPI scores every sample on the
 whole signal; each iLQR iteration is a pass over it), and an env with a short step (the
 cart-pole's 0.02 s: 1500 steps over 30 s) gets plans far longer than its motions need. Planned
 with each input held over k env steps (a zero-order hold, as the env itself holds its input over
-dt), the coarse plan is an exact plan of the env: flying its inputs at the env's dt, each held k
-steps, gives the same states at the coarse times, and the states between them. The fine
+dt), the coarse plan is an exact plan of the env: its inputs flown at the env's dt, each held k
+steps from the coarse state before it, give the coarse states and the states between them. The fine
 reference (states, inputs and the planner's TVLQR gains at dt) is what the tracker, the tube and
 the training see, and the monitor judges it there; ``plan.plan_tube`` plans at the env's own dt
 where the coarse plan misses the spec or no tube around it certifies.

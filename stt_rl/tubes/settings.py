@@ -9,7 +9,8 @@ Automatic choices, each from what the formula reads (never from regions it does 
   an atom of several: the value that meets it with the others at 0 or at their ends) and
   the initial set, padded by 10% of its width on each side;
 - eta (minimum width per variable, or radius): 0.02 / 1.5 of each range (rect) or of the
-  smallest (ball);
+  smallest (ball), lowered where a tube that wide would take more than half of a positive
+  literal's room (``thin.fitted_eta``);
 - degree: 3 for a B-spline, 6 for the global Bernstein polynomial;
 - segments (knot spans): about one per second, at least 8, and at most 40 for a long horizon,
   unless the formula has a window shorter than that span: then spans as short as its shortest
