@@ -60,8 +60,11 @@ def test_a_thin_slab_gets_a_tube_with_the_automatic_eta_and_a_clear_error_with_a
     with pytest.raises(TubeInfeasibleError) as e:
         synthesize(spec, shape="ball", dt=0.1, eta=0.06)
     msg = str(e.value)
-    assert "note: abs(2*a - b) <= 0.05 leaves a tube 0.0447 of room where one of the minimum width" in msg
-    assert "needs 0.12" in msg and "lower tube.eta" in msg
+    assert ("note: abs(2*a - b) <= 0.05 holds on a set thinner than the tube's minimum width (a ball's "
+            "radius eta = 0.06; at most 0.0224 fits): lower tube.eta") in msg
+    with pytest.raises(TubeInfeasibleError) as e:  # a rect tube: the widths' spread 2 eta_a + eta_b
+        synthesize(spec, shape="rect", dt=0.1, eta={"a": 0.04, "b": 0.04})
+    assert "the widths eta: a 0.04, at most 0.0333 fits, b 0.04, at most 0.0333 fits" in str(e.value)
 
 
 def test_thin_literals_skip_negated_ones_and_other_variables():
