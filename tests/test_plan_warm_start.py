@@ -54,6 +54,31 @@ def test_an_attempt_stops_at_the_node_limit(calls):
     assert seen == [plan.WARM_START_NODES]
 
 
+def test_an_attempt_s_finer_knots_stop_at_the_node_limit_too(monkeypatch):
+    # The stronger spec's MILP infeasible with the automatic knots, its finer-knots MILP with no
+    # tube in the node limit: the attempt ends there (the first error), with no full solve of
+    # the finer MILP (tb_bell_dash_implication's attempt spent 59 s in one).
+    from stt_rl.tubes.errors import TubeInfeasibleError
+
+    seen = []
+
+    def fake(spec, shape, kw, attempt=False):
+        seen.append(("finer" if "segments" in kw else "auto", attempt))
+        if "segments" not in kw:
+            raise TubeInfeasibleError("no tube with the automatic knots")
+        raise TubeTimeoutError("no tube within the node limit")
+
+    monkeypatch.setattr(plan, "_milp", fake)
+    monkeypatch.setattr(plan, "_finer_settings", lambda spec, kw: {**kw, "segments": 64})
+    with pytest.raises(TubeInfeasibleError, match="automatic knots"):
+        plan._warm_start_milp("spec", "rect", {"dt": 0.1}, attempt=True)
+    assert seen == [("auto", True), ("finer", True)]
+    seen.clear()
+    with pytest.raises(TubeInfeasibleError):
+        plan._warm_start_milp("spec", "rect", {"dt": 0.1})
+    assert seen == [("auto", False), ("finer", False)]  # the spec's own: its finer MILP solves in full
+
+
 def test_a_node_limit_of_the_settings_is_theirs(calls):
     seen, fake = calls
     fake.fail_first = True

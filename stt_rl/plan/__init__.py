@@ -96,7 +96,7 @@ def _warm_start_milp(spec, shape: str, kw: dict, attempt: bool = False):
         if finer is None:
             raise
         try:
-            return _milp(spec, shape, finer)
+            return _milp(spec, shape, finer, attempt)
         except (TubeInfeasibleError, TubeTimeoutError):
             raise first from None
 
